@@ -195,6 +195,59 @@ def test_conv3x3x3_and_backward_match_reference(ro, c_out, seed):
         close(a, e)
 
 
+# (C_in, C_out) pairs that reach every contraction of the fused kernel: the generic 256-bit one
+# (any channels), AVX-512 "wide" (float C_out % 16 == 0, double C_out % 8 == 0) and "pairs"
+# (float, C_out % 8 == 0, even C_in), plus remainders that are not a multiple of a vector
+KERNEL_CHANNELS = [(1, 1), (3, 5), (8, 8), (6, 24), (8, 16), (5, 8), (2, 40), (9, 12)]
+
+
+def _cpu_has_avx512() -> bool:
+    try:
+        flags = Path("/proc/cpuinfo").read_text().split()
+    except OSError:
+        return False
+    return all(f in flags for f in ("avx512f", "avx512vl", "avx512dq", "avx512bw"))
+
+
+def test_conv_kernel_choice_follows_channels_dtype_and_cpu():
+    ext = fast.extension()
+    avx512 = _cpu_has_avx512()
+    assert ext.conv_kernel(8, 8, "float32") == ("avx512-pairs" if avx512 else "generic")
+    assert ext.conv_kernel(8, 16, "float32") == ("avx512-wide" if avx512 else "generic")
+    assert ext.conv_kernel(8, 8, "float64") == ("avx512-wide" if avx512 else "generic")
+    assert ext.conv_kernel(3, 5, "float32") == "generic"
+    assert ext.conv_kernel(7, 8, "float32") == "generic"        # odd C_in: no pairs
+    old = ext.set_wide_kernels(False)
+    try:
+        assert ext.conv_kernel(8, 16, "float32") == "generic"
+    finally:
+        ext.set_wide_kernels(old)
+
+
+@settings(max_examples=60, deadline=None)
+@given(random_grid_octree(max_n=2, max_side=3, channels=1), st.sampled_from(KERNEL_CHANNELS),
+       st.sampled_from([torch.float32, torch.float64]), st.booleans(), st.integers(0, 2 ** 31))
+def test_fused_conv_every_kernel_equals_dense_conv3d_pooled(ro, chans, dtype, wide, seed):
+    # the fused forward (all contractions, AVX-512 on and off) against dense conv3d averaged over
+    # every cell (Eq. 4.10), computed in float64 by torch
+    c_in, c_out = chans
+    rng = np.random.default_rng(seed)
+    data = torch.from_numpy(rng.standard_normal((ro.n_leaves, c_in)))
+    w = torch.from_numpy(rng.standard_normal((c_out, c_in, 3, 3, 3)))
+    b = torch.from_numpy(rng.standard_normal(c_out))
+    want = pool_to(ro, F.conv3d(dense_of(ro, data), w, b, padding=1))
+    fo = fast.from_reference(ro)
+    fo = fast.make_octree(fo.trees, data.to(dtype), fo.grid)
+    ext = fast.extension()
+    old = ext.set_wide_kernels(wide)
+    try:
+        got = fast.conv3x3x3(fo, w.to(dtype), b.to(dtype)).data
+    finally:
+        ext.set_wide_kernels(old)
+    tol = 1e-5 if dtype == torch.float32 else 1e-12
+    close(got, want, rtol=tol, atol=tol * float(want.abs().max()))
+
+
 def test_conv3x3x3_float32_large_cells_and_chunks():
     # a grid big enough for several GEMM chunks; float32 within 1e-5 relative of float64
     ro = random_grid_octree_np(np.random.default_rng(1), (2, 6, 5, 7), 3, (0.7, 0.5, 0.4), np.float32)

@@ -512,8 +512,13 @@ def conv3x3x3(o: GridOctree, weight: torch.Tensor, bias: torch.Tensor | None = N
               \\sum_{l,m,n=0}^{2} W_{l,m,n}\\, T_{v + (l-1, m-1, n-1)}, \\quad T = \\mathrm{oc2ten}(O)
               \\text{ zero-padded}
 
-    computed as oc2col (per leaf the 27 shifted-cell averages, from the leaves on the cell's
-    faces, edges and corners) followed by one GEMM per chunk of leaves.
+    computed tree by tree from a 10³ patch of the dense input (the tree's 8³ voxels and the
+    one-voxel halo of face, edge and corner slabs of its neighbours, Fig. 4.8): a size-1 leaf's
+    column is its 27 patch neighbours, a larger cell's the 27 shifted-cell averages by separable
+    window sums, and 8 columns at a time are contracted with the weight in vector registers
+    (AVX-512 where the CPU has it), so no column matrix is written. :func:`oc2col` writes the
+    same columns out: ``oc2col(o) @ W.permute(0, 2, 3, 4, 1).reshape(C_out, -1).T + b`` equals
+    this function.
 
     Parameters
     ----------

@@ -1,15 +1,34 @@
-// Octree convolution (Eq. 4.10) as oc2col + GEMM.
+// Octree convolution (Eq. 4.10): a fused direct kernel for the forward pass, oc2col + GEMM for
+// the weight gradient.
 //
 // out_i = b + (1/|Q_i|) sum_{p in Q_i} sum_k W_k x(p + k)
 //       = b + sum_k W_k col_i[k],   col_i[k] = (1/|Q_i|) sum_{q in Q_i + k} x(q),
 // i.e. the column of leaf i holds, for each of the 27 kernel offsets k, the average of the
-// zero-padded dense input x = oc2ten(O) over the cell Q_i shifted by k.  For a cell of size s >= 2
-// the shifted box consists of the cell's own interior (constant) plus a one-voxel slab of the
-// neighbouring face / edge / corner regions (Fig. 4.8); box_sum walks only the leaves that
-// intersect the box, so a large cell costs O(#neighbouring leaves), not O(s^3).  Size-1 leaves come
-// in groups of 8 siblings whose 27-neighbourhoods together cover a 4^3 patch, gathered once.
-// Columns are built and multiplied in chunks of leaves, so memory stays O(chunk * 27 * C).
+// zero-padded dense input x = oc2ten(O) over the cell Q_i shifted by k.
+//
+// Every cell lies inside its shallow octree, so every shifted cell lies inside the tree's 8^3
+// voxels plus a one-voxel halo: the face / edge / corner slabs of the 26 neighbouring trees
+// (Fig. 4.8).  Both kernels therefore work tree by tree on a thread-local 10^3 patch of dense
+// values, gathered once per tree: the tree's own leaves fill its interior (tree_interior), and
+// each neighbour contributes its slab (tree_halo: one value if the neighbour is a single leaf,
+// else through the voxel -> leaf table).  From the patch
+//   * a size-1 leaf's column is just the 27 patch values around it, and the 8 siblings of a
+//     depth-2 cell are contracted with W together (contract8: 8 x C_out accumulators kept in
+//     vector registers, no column ever written to memory);
+//   * a cell of size s >= 2 reduces its (s+2)^3 window to its 27 shifted-cell averages by
+//     separable running window sums (cell_column; an unsplit tree needs only its halo,
+//     unsplit_column); these rows are contracted 8 at a time.
+// The contraction has a generic 256-bit version and two AVX-512 ones, chosen per call from the
+// channel counts and the CPU (Kernel); the hot loops are compiled for x86-64, -v3 and -v4.
+// oc2col writes the same columns to memory (for grad W = col^T grad_out, and as the oracle of
+// the fused kernel: conv3x3x3_gemm = oc2col + one GEMM per chunk of leaves).
 #include "octree.h"
+
+#include <vector>
+
+#if defined(__x86_64__)
+#include <immintrin.h>
+#endif
 
 namespace octree {
 
@@ -51,169 +70,474 @@ struct View {
   Grid G;
   int64_t C;
   const VoxelTable* table;
-
-  const scalar_t* leaf(int64_t tree, int bit) const {
-    return data + (static_cast<int64_t>(prefix[tree]) + data_idx(trees + 4 * tree, bit)) * C;
-  }
-  // value pointer of global voxel (n, d, h, w), nullptr outside the volume (zero padding)
-  const scalar_t* voxel(int64_t n, int64_t d, int64_t h, int64_t w) const {
-    if (d < 0 || h < 0 || w < 0 || d >= 8 * G.d || h >= 8 * G.h || w >= 8 * G.w) return nullptr;
-    const int64_t t = G.idx(n, d >> 3, h >> 3, w >> 3);
-    const int32_t sl = table->slot[t];
-    const int64_t row = sl < 0 ? prefix[t] : table->rows[static_cast<int64_t>(sl) * 512 + ((d & 7) * 8 + (h & 7)) * 8 + (w & 7)];
-    return data + row * C;
-  }
 };
 
-inline int overlap(int a0, int a1, int b0, int b1) { return std::max(0, std::min(a1, b1) - std::max(a0, b0)); }
+// ------------------------------------------------------------------------------- 256-bit vectors
+// GCC/Clang vector extensions: one vector of output channels (8 floats or 4 doubles); the
+// default build lowers it to two SSE registers, the x86-64-v3/v4 clones to one AVX register.
+template <typename T> struct Vec;
+template <> struct Vec<float> { typedef float type __attribute__((vector_size(32))); };
+template <> struct Vec<double> { typedef double type __attribute__((vector_size(32))); };
+template <typename T> using vec_t = typename Vec<T>::type;
+template <typename T> constexpr int kLanes = 32 / sizeof(T);
 
-// acc += sum over the cell `bit` (origin c*, size s) of tree t, restricted to the local box
-template <typename scalar_t>
-void cell_sum(const View<scalar_t>& V, int64_t t, int bit, int cd, int ch, int cw, int s, const int* box,
-              scalar_t* acc) {
-  const int od = overlap(cd, cd + s, box[0], box[1]);
-  const int oh = overlap(ch, ch + s, box[2], box[3]);
-  const int ow = overlap(cw, cw + s, box[4], box[5]);
-  if (od == 0 || oh == 0 || ow == 0) return;
-  const int32_t* tr = V.trees + 4 * t;
-  if (s == 1 || !isset(tr, bit)) {
-    const scalar_t vol = static_cast<scalar_t>(od * oh * ow);
-    const scalar_t* x = V.leaf(t, bit);
-    for (int64_t c = 0; c < V.C; ++c) acc[c] += vol * x[c];
-    return;
-  }
-  const int hs = s / 2;
-  for (int k = 0; k < 8; ++k) {
-    int d = cd, h = ch, w = cw;
-    child_offset(k, hs, d, h, w);
-    cell_sum(V, t, child_bit(bit, k), d, h, w, hs, box, acc);
-  }
+template <typename T> __attribute__((always_inline)) inline vec_t<T> vload(const T* p) {
+  vec_t<T> v;
+  __builtin_memcpy(&v, p, sizeof v);
+  return v;
+}
+template <typename T> __attribute__((always_inline)) inline void vstore(T* p, const vec_t<T>& v) { __builtin_memcpy(p, &v, sizeof v); }
+
+// A "lane" is what the channel loops step by: one vector of channels, or one channel (the
+// remainder when C is not a multiple of the vector width).
+template <typename T>
+struct VecLane {
+  using type = vec_t<T>;
+  static constexpr int width = kLanes<T>;
+  static type load(const T* p) { return vload(p); }
+  static void store(T* p, const type& v) { vstore(p, v); }
+};
+template <typename T>
+struct OneLane {
+  using type = T;
+  static constexpr int width = 1;
+  static type load(const T* p) { return *p; }
+  static void store(T* p, const type& v) { *p = v; }
+};
+
+// Runs f.template operator()<Lane>(c0) for every channel block c0 of C.
+template <typename T, typename F>
+inline void for_lanes(int64_t C, F&& f) {
+  int64_t c = 0;
+  for (; c + kLanes<T> <= C; c += kLanes<T>) f.template operator()<VecLane<T>>(c);
+  for (; c < C; ++c) f.template operator()<OneLane<T>>(c);
 }
 
-// acc += sum of the zero-padded dense expansion over the global box [d0,d1) x [h0,h1) x [w0,w1)
-template <typename scalar_t>
-void box_sum(const View<scalar_t>& V, int64_t n, int64_t d0, int64_t d1, int64_t h0, int64_t h1, int64_t w0,
-             int64_t w1, scalar_t* acc) {
-  d0 = std::max<int64_t>(d0, 0); h0 = std::max<int64_t>(h0, 0); w0 = std::max<int64_t>(w0, 0);
-  d1 = std::min<int64_t>(d1, 8 * V.G.d); h1 = std::min<int64_t>(h1, 8 * V.G.h); w1 = std::min<int64_t>(w1, 8 * V.G.w);
-  if (d0 >= d1 || h0 >= h1 || w0 >= w1) return;
-  for (int64_t gd = d0 >> 3; gd <= (d1 - 1) >> 3; ++gd)
-    for (int64_t gh = h0 >> 3; gh <= (h1 - 1) >> 3; ++gh)
-      for (int64_t gw = w0 >> 3; gw <= (w1 - 1) >> 3; ++gw) {
-        const int box[6] = {static_cast<int>(std::max(d0 - 8 * gd, int64_t(0))), static_cast<int>(std::min(d1 - 8 * gd, int64_t(8))),
-                            static_cast<int>(std::max(h0 - 8 * gh, int64_t(0))), static_cast<int>(std::min(h1 - 8 * gh, int64_t(8))),
-                            static_cast<int>(std::max(w0 - 8 * gw, int64_t(0))), static_cast<int>(std::min(w1 - 8 * gw, int64_t(8)))};
-        cell_sum(V, V.G.idx(n, gd, gh, gw), 0, 0, 0, 0, 8, box, acc);
-      }
+template <typename T> inline void copy_c(const T* __restrict__ x, T* __restrict__ v, int64_t C) {
+  int64_t c = 0;
+  for (; c + kLanes<T> <= C; c += kLanes<T>) vstore(v + c, vload(x + c));
+  for (; c < C; ++c) v[c] = x[c];
+}
+template <typename T> inline void zero_c(T* v, int64_t C) {
+  int64_t c = 0;
+  for (; c + kLanes<T> <= C; c += kLanes<T>) vstore(v + c, vec_t<T>{});
+  for (; c < C; ++c) v[c] = T(0);
 }
 
-// Values of the m^3 voxel patch with first voxel (D0, H0, W0) (zero outside the volume), layout
-// [(a*m + b)*m + c][C].
-template <typename scalar_t>
-void gather_patch(const View<scalar_t>& V, int64_t n, int64_t D0, int64_t H0, int64_t W0, int m, scalar_t* vals) {
+// ----------------------------------------------------------------------------- the tree patch
+constexpr int kP = 10;  // patch side: 8 voxels + 2 halo; local voxel (d, h, w) sits at (d+1, h+1, w+1)
+
+inline int pidx(int a, int b, int c) { return (a * kP + b) * kP + c; }
+
+// padded range [p0, p1) of neighbour offset e in {-1, 0, 1} along one axis, and the neighbour's
+// local voxel index of p0
+inline void halo_range(int e, int& p0, int& p1, int& s0) {
+  if (e < 0) { p0 = 0; p1 = 1; s0 = 7; }
+  else if (e == 0) { p0 = 1; p1 = 9; s0 = 0; }
+  else { p0 = 9; p1 = 10; s0 = 0; }
+}
+
+// P[pidx(a, b, c) * C + ci] on the halo (a, b or c in {0, 9}): the zero-padded dense input on the
+// one-voxel shell around tree t, slab by slab from its 26 neighbours.
+template <typename T>
+void tree_halo(const View<T>& V, int64_t t, T* P) {
+  int64_t gn, gd, gh, gw;
+  V.G.split(t, gn, gd, gh, gw);
   const int64_t C = V.C;
-  for (int a = 0; a < m; ++a)
-    for (int b = 0; b < m; ++b)
-      for (int c = 0; c < m; ++c) {
-        const scalar_t* x = V.voxel(n, D0 + a, H0 + b, W0 + c);
-        scalar_t* v = vals + ((a * m + b) * m + c) * C;
-        if (x) std::copy(x, x + C, v);
-        else std::fill(v, v + C, scalar_t(0));
-      }
-}
-
-// Column of a cell of size s in {2, 4} from its (s+2)^3 patch: the 27 sums over s^3 windows,
-// computed separably (w, then h, then d), divided by s^3.  Scratch: sw >= m*m*3*C, sh >= m*9*C.
-template <typename scalar_t>
-void patch_column(const scalar_t* P, int s, int64_t C, scalar_t* sw, scalar_t* sh, scalar_t* row) {
-  const int m = s + 2;
-  for (int x = 0; x < m; ++x)
-    for (int y = 0; y < m; ++y)
-      for (int c = 0; c < 3; ++c) {
-        scalar_t* o = sw + ((x * m + y) * 3 + c) * C;
-        std::fill(o, o + C, scalar_t(0));
-        for (int j = 0; j < s; ++j) {
-          const scalar_t* p = P + ((x * m + y) * m + c + j) * C;
-          for (int64_t ci = 0; ci < C; ++ci) o[ci] += p[ci];
-        }
-      }
-  for (int x = 0; x < m; ++x)
-    for (int b = 0; b < 3; ++b)
-      for (int c = 0; c < 3; ++c) {
-        scalar_t* o = sh + ((x * 3 + b) * 3 + c) * C;
-        std::fill(o, o + C, scalar_t(0));
-        for (int j = 0; j < s; ++j) {
-          const scalar_t* p = sw + ((x * m + b + j) * 3 + c) * C;
-          for (int64_t ci = 0; ci < C; ++ci) o[ci] += p[ci];
-        }
-      }
-  const scalar_t inv = scalar_t(1) / static_cast<scalar_t>(s * s * s);
-  for (int k = 0; k < 27; ++k) {
-    const int a = k / 9, b = (k / 3) % 3, c = k % 3;
-    scalar_t* o = row + k * C;
-    std::fill(o, o + C, scalar_t(0));
-    for (int j = 0; j < s; ++j) {
-      const scalar_t* p = sh + (((a + j) * 3 + b) * 3 + c) * C;
-      for (int64_t ci = 0; ci < C; ++ci) o[ci] += p[ci];
+  for (int e = 0; e < 27; ++e) {
+    const int ed = e / 9 - 1, eh = (e / 3) % 3 - 1, ew = e % 3 - 1;
+    if (ed == 0 && eh == 0 && ew == 0) continue;
+    int a0, a1, sa, b0, b1, sb, c0, c1, sc;
+    halo_range(ed, a0, a1, sa);
+    halo_range(eh, b0, b1, sb);
+    halo_range(ew, c0, c1, sc);
+    const int64_t nd = gd + ed, nh = gh + eh, nw = gw + ew;
+    const bool inside = nd >= 0 && nh >= 0 && nw >= 0 && nd < V.G.d && nh < V.G.h && nw < V.G.w;
+    const int64_t tn = inside ? V.G.idx(gn, nd, nh, nw) : -1;
+    const int32_t slot = inside ? V.table->slot[tn] : -1;
+    const int32_t* rows = slot >= 0 ? V.table->rows.data() + static_cast<int64_t>(slot) * 512 : nullptr;
+    const T* single = inside && slot < 0 ? V.data + static_cast<int64_t>(V.prefix[tn]) * C : nullptr;
+    if (!inside || single) {  // zero padding or a neighbour that is one leaf: a constant slab
+      for (int a = a0; a < a1; ++a)
+        for (int b = b0; b < b1; ++b)
+          for (int c = c0; c < c1; ++c) {
+            T* v = P + pidx(a, b, c) * C;
+            if (single) copy_c(single, v, C);
+            else zero_c(v, C);
+          }
+      continue;
     }
-    for (int64_t ci = 0; ci < C; ++ci) o[ci] *= inv;
+    for (int a = a0; a < a1; ++a)
+      for (int b = b0; b < b1; ++b) {
+        const int32_t* r = rows + ((sa + a - a0) * 8 + sb + b - b0) * 8 + sc - c0;
+        for (int c = c0; c < c1; ++c) copy_c(V.data + static_cast<int64_t>(r[c]) * C, P + pidx(a, b, c) * C, C);
+      }
   }
 }
 
-// Column of a cell of size 8: for each offset k the box sum over the shifted cell, walking only
-// the leaves the box touches (the cell itself plus the face / edge / corner slabs of its
-// neighbours, Fig. 4.8).
-template <typename scalar_t>
-void big_cell_column(const View<scalar_t>& V, int64_t n, int64_t D0, int64_t H0, int64_t W0, int s, scalar_t* row) {
+// ... and on the interior: tree t's own leaves.
+template <typename T>
+void tree_interior(const View<T>& V, int64_t t, T* P) {
   const int64_t C = V.C;
-  const scalar_t inv = scalar_t(1) / static_cast<scalar_t>(s * s * s);
+  const T* own = V.data + static_cast<int64_t>(V.prefix[t]) * C;
+  for_each_leaf(V.trees + 4 * t, [&](int, int di, int d, int h, int w, int s) {
+    const T* x = own + static_cast<int64_t>(di) * C;
+    for (int dd = 0; dd < s; ++dd)
+      for (int hh = 0; hh < s; ++hh) {
+        T* row = P + pidx(d + dd + 1, h + hh + 1, w + 1) * C;
+        for (int ww = 0; ww < s; ++ww) copy_c(x, row + ww * C, C);
+      }
+  });
+}
+
+// o[i] = sum_{j < s} x(i + j) for the windows i = 0, 1, 2 (running sums: each later window adds
+// one slice and drops one)
+template <typename L, typename X>
+inline void windows3(X&& x, int s, L* o, int o_stride) {
+  L acc = x(0);
+  for (int j = 1; j < s; ++j) acc += x(j);
+  const L a1 = acc - x(0) + x(s);
+  o[0] = acc;
+  o[o_stride] = a1;
+  o[2 * o_stride] = a1 - x(1) + x(s + 1);
+}
+
+// Column row[k * C + ci] (k = kd*9 + kh*3 + kw) of the cell of size s >= 2 at local (d, h, w): the
+// 27 averages over the cell shifted by (kd-1, kh-1, kw-1), from its (s+2)^3 patch window at padded
+// (d, h, w), separably (w, then h, then d), one channel block at a time.
+template <typename T>
+void cell_column(const T* P, int d, int h, int w, int s, int64_t C, T* row) {
+  const int m = s + 2;
+  const T inv = T(1) / static_cast<T>(s * s * s);
+  for_lanes<T>(C, [&]<typename Ln>(int64_t c0) {
+    using L = typename Ln::type;
+    L sw[kP * kP * 3], sh[kP * 9], r[27];
+    for (int x = 0; x < m; ++x)  // sw[(x*m + y)*3 + c]: windows along w
+      for (int y = 0; y < m; ++y) {
+        const T* src = P + pidx(d + x, h + y, w) * C + c0;
+        windows3<L>([&](int j) { return Ln::load(src + j * C); }, s, sw + (x * m + y) * 3, 1);
+      }
+    for (int x = 0; x < m; ++x)  // sh[(x*3 + b)*3 + c]: windows along h
+      for (int c = 0; c < 3; ++c)
+        windows3<L>([&](int j) { return sw[(x * m + j) * 3 + c]; }, s, sh + x * 9 + c, 3);
+    for (int bc = 0; bc < 9; ++bc)  // r[(a*3 + b)*3 + c]: windows along d
+      windows3<L>([&](int j) { return sh[j * 9 + bc]; }, s, r + bc, 9);
+    for (int k = 0; k < 27; ++k) Ln::store(row + k * C + c0, r[k] * inv);
+  });
+}
+
+// Column of an unsplit tree (one leaf of size 8, value v) from its halo alone: the interior is
+// constant, so each shifted-cell sum is v times the voxels of the shifted cell inside the tree
+// (7 or 8 per axis) plus the halo voxels it covers; the interior of P is never read.
+template <typename T>
+void unsplit_column(const T* P, const T* v, int64_t C, T* row) {
+  constexpr int m = kP, s = 8;
+  const T inv = T(1) / T(512);
+  for_lanes<T>(C, [&]<typename Ln>(int64_t c0) {
+    using L = typename Ln::type;
+    L sw[kP * kP * 3], sh[kP * 9], r[27];
+    const L zero = L{} * T(0);
+    for (int x = 0; x < m; ++x)
+      for (int y = 0; y < m; ++y) {
+        const T* src = P + pidx(x, y, 0) * C + c0;
+        L* o = sw + (x * m + y) * 3;
+        if (x > 0 && x < m - 1 && y > 0 && y < m - 1) {  // interior row: halo only at its two ends
+          o[0] = Ln::load(src);
+          o[1] = zero;
+          o[2] = Ln::load(src + (m - 1) * C);
+        } else {
+          windows3<L>([&](int j) { return Ln::load(src + j * C); }, s, o, 1);
+        }
+      }
+    for (int x = 0; x < m; ++x)
+      for (int c = 0; c < 3; ++c)
+        windows3<L>([&](int j) { return sw[(x * m + j) * 3 + c]; }, s, sh + x * 9 + c, 3);
+    for (int bc = 0; bc < 9; ++bc) windows3<L>([&](int j) { return sh[j * 9 + bc]; }, s, r + bc, 9);
+    const L val = Ln::load(v + c0);
+    for (int k = 0; k < 27; ++k) {
+      const int n = (k / 9 == 1 ? 8 : 7) * ((k / 3) % 3 == 1 ? 8 : 7) * (k % 3 == 1 ? 8 : 7);
+      Ln::store(row + k * C + c0, (r[k] + val * static_cast<T>(n)) * inv);
+    }
+  });
+}
+
+// -------------------------------------------------------------------------- the contraction
+// outs[m][co] = bias[co] + sum_k sum_ci xs[m][koff[k] + ci] * W[(k * C + ci) * Co + co], m < 8,
+// for one vector of output channels starting at co0: 8 accumulators in registers.
+template <typename T>
+inline void contract8_vec(const T* const* xs, const int64_t* koff, int64_t C, int64_t Co, int64_t co0, const T* W,
+                          const T* bias, T* const* outs) {
+  using V = vec_t<T>;
+  V acc[8];
+  const V b = vload(bias + co0);
+#pragma GCC unroll 8
+  for (int m = 0; m < 8; ++m) acc[m] = b;
   for (int k = 0; k < 27; ++k) {
-    const int kd = k / 9 - 1, kh = (k / 3) % 3 - 1, kw = k % 3 - 1;
-    scalar_t* acc = row + k * C;
-    std::fill(acc, acc + C, scalar_t(0));
-    box_sum(V, n, D0 + kd, D0 + kd + s, H0 + kh, H0 + kh + s, W0 + kw, W0 + kw + s, acc);
-    for (int64_t c = 0; c < C; ++c) acc[c] *= inv;
+    const T* wk = W + k * C * Co + co0;
+    const int64_t ko = koff[k];
+    for (int64_t ci = 0; ci < C; ++ci) {
+      const V wv = vload(wk + ci * Co);
+#pragma GCC unroll 8
+      for (int m = 0; m < 8; ++m) acc[m] += xs[m][ko + ci] * wv;
+    }
+  }
+#pragma GCC unroll 8
+  for (int m = 0; m < 8; ++m) vstore(outs[m] + co0, acc[m]);
+}
+
+template <typename T>
+inline void contract8_one(const T* const* xs, const int64_t* koff, int64_t C, int64_t Co, int64_t co, const T* W,
+                          const T* bias, T* const* outs) {
+  T acc[8];
+  for (int m = 0; m < 8; ++m) acc[m] = bias[co];
+  for (int k = 0; k < 27; ++k)
+    for (int64_t ci = 0; ci < C; ++ci) {
+      const T wv = W[(k * C + ci) * Co + co];
+      for (int m = 0; m < 8; ++m) acc[m] += xs[m][koff[k] + ci] * wv;
+    }
+  for (int m = 0; m < 8; ++m) outs[m][co] = acc[m];
+}
+
+// The weights as the kernels read them.  kernel picks the contraction: kGeneric (256-bit vectors
+// of output channels, any C / C_out), kWide (AVX-512, 512-bit vectors of output channels: float
+// with C_out % 16 == 0, double with C_out % 8 == 0) or kPairs (AVX-512, float with C_out % 8 == 0
+// and even C: each 512-bit vector holds 8 output channels x 2 consecutive input channels, so that
+// 8 output channels still fill the wide FMAs; W2 is W reordered to [27][C/2][C_out][2]).
+enum Kernel { kGeneric = 0, kWide = 1, kPairs = 2 };
+
+template <typename T>
+struct Weights {
+  const T* W;     // [27][C][Co]
+  const T* W2;    // [27][C/2][Co][2] (kPairs only)
+  const T* bias;  // [Co]
+  int64_t C, Co;
+  Kernel kernel;
+};
+
+#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__)
+#define OCTREE_AVX512 __attribute__((target("arch=x86-64-v4")))
+
+bool cpu_has_avx512() {
+  static const bool ok = __builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512vl") &&
+                         __builtin_cpu_supports("avx512dq") && __builtin_cpu_supports("avx512bw");
+  return ok;
+}
+
+OCTREE_AVX512 void contract8_wide(const float* const* xs, const int64_t* koff, const Weights<float>& K, float* const* outs) {
+  const int64_t C = K.C, Co = K.Co;
+  for (int64_t co0 = 0; co0 < Co; co0 += 16) {
+    __m512 acc[8];
+    const __m512 b = _mm512_loadu_ps(K.bias + co0);
+    for (int m = 0; m < 8; ++m) acc[m] = b;
+    for (int k = 0; k < 27; ++k) {
+      const float* wk = K.W + k * C * Co + co0;
+      const int64_t ko = koff[k];
+      for (int64_t ci = 0; ci < C; ++ci) {
+        const __m512 wv = _mm512_loadu_ps(wk + ci * Co);
+#pragma GCC unroll 8
+        for (int m = 0; m < 8; ++m) acc[m] = _mm512_fmadd_ps(_mm512_set1_ps(xs[m][ko + ci]), wv, acc[m]);
+      }
+    }
+    for (int m = 0; m < 8; ++m) _mm512_storeu_ps(outs[m] + co0, acc[m]);
   }
 }
 
-// Fills rows [prefix[b0], prefix[b1]) of the column matrix (row r -> col + (r - row0) * 27C,
-// column index k * C + ci, k = (kd+1)*9 + (kh+1)*3 + (kw+1): the layout of
-// weight.permute(0, 2, 3, 4, 1).reshape(C_out, -1)).  Serial; the caller parallelises.
-template <typename scalar_t>
-void fill_columns(const View<scalar_t>& V, int64_t b0, int64_t b1, scalar_t* col) {
-  const int64_t C = V.C, K = 27 * C;
-  const int64_t row0 = V.prefix[b0];
-  std::vector<scalar_t> vals(216 * C), sw(108 * C), sh(54 * C);
-  for (int64_t t = b0; t < b1; ++t) {
-    int64_t gn, gd, gh, gw;
-    V.G.split(t, gn, gd, gh, gw);
+OCTREE_AVX512 void contract8_wide(const double* const* xs, const int64_t* koff, const Weights<double>& K,
+                                  double* const* outs) {
+  const int64_t C = K.C, Co = K.Co;
+  for (int64_t co0 = 0; co0 < Co; co0 += 8) {
+    __m512d acc[8];
+    const __m512d b = _mm512_loadu_pd(K.bias + co0);
+    for (int m = 0; m < 8; ++m) acc[m] = b;
+    for (int k = 0; k < 27; ++k) {
+      const double* wk = K.W + k * C * Co + co0;
+      const int64_t ko = koff[k];
+      for (int64_t ci = 0; ci < C; ++ci) {
+        const __m512d wv = _mm512_loadu_pd(wk + ci * Co);
+#pragma GCC unroll 8
+        for (int m = 0; m < 8; ++m) acc[m] = _mm512_fmadd_pd(_mm512_set1_pd(xs[m][ko + ci]), wv, acc[m]);
+      }
+    }
+    for (int m = 0; m < 8; ++m) _mm512_storeu_pd(outs[m] + co0, acc[m]);
+  }
+}
+
+// lane 2*co + p of acc[m] accumulates input channels of parity p for output channel co; the pair
+// (x[2cp], x[2cp+1]) is broadcast as one 64-bit element.
+OCTREE_AVX512 void contract8_pairs(const float* const* xs, const int64_t* koff, const Weights<float>& K, float* const* outs) {
+  const int64_t C2 = K.C / 2, Co = K.Co;
+  for (int64_t co0 = 0; co0 < Co; co0 += 8) {
+    __m512 acc[8];
+    for (int m = 0; m < 8; ++m) acc[m] = _mm512_setzero_ps();
+    for (int k = 0; k < 27; ++k) {
+      const float* wk = K.W2 + (k * C2 * Co + co0) * 2;
+      const int64_t ko = koff[k];
+      for (int64_t cp = 0; cp < C2; ++cp) {
+        const __m512 wv = _mm512_loadu_ps(wk + cp * Co * 2);
+#pragma GCC unroll 8
+        for (int m = 0; m < 8; ++m) {
+          double pair;
+          __builtin_memcpy(&pair, xs[m] + ko + 2 * cp, sizeof pair);
+          acc[m] = _mm512_fmadd_ps(_mm512_castpd_ps(_mm512_set1_pd(pair)), wv, acc[m]);
+        }
+      }
+    }
+    const __m256 b = _mm256_loadu_ps(K.bias + co0);
+    for (int m = 0; m < 8; ++m) {
+      const __m512 sum = _mm512_add_ps(acc[m], _mm512_permute_ps(acc[m], 0xB1));  // lane 2co: both parities
+      _mm256_storeu_ps(outs[m] + co0, _mm256_add_ps(_mm512_castps512_ps256(_mm512_maskz_compress_ps(0x5555, sum)), b));
+    }
+  }
+}
+
+void contract8_pairs(const double* const*, const int64_t*, const Weights<double>&, double* const*) {}  // never chosen
+
+template <typename T>
+Kernel choose_kernel(int64_t C, int64_t Co) {
+  if (!cpu_has_avx512() || C == 0) return kGeneric;
+  if (Co % (64 / sizeof(T)) == 0) return kWide;
+  if (sizeof(T) == 4 && Co % 8 == 0 && C % 2 == 0) return kPairs;
+  return kGeneric;
+}
+#else
+template <typename T> void contract8_wide(const T* const*, const int64_t*, const Weights<T>&, T* const*) {}
+template <typename T> void contract8_pairs(const T* const*, const int64_t*, const Weights<T>&, T* const*) {}
+template <typename T> Kernel choose_kernel(int64_t, int64_t) { return kGeneric; }
+#endif
+
+bool g_wide_kernels = true;  // tests switch the AVX-512 kernels off to check the generic one
+
+template <typename T>
+inline void contract8(const T* const* xs, const int64_t* koff, const Weights<T>& K, T* const* outs) {
+  if (K.kernel == kWide) return contract8_wide(xs, koff, K, outs);
+  if (K.kernel == kPairs) return contract8_pairs(xs, koff, K, outs);
+  int64_t co = 0;
+  for (; co + kLanes<T> <= K.Co; co += kLanes<T>) contract8_vec(xs, koff, K.C, K.Co, co, K.W, K.bias, outs);
+  for (; co < K.Co; ++co) contract8_one(xs, koff, K.C, K.Co, co, K.W, K.bias, outs);
+}
+
+// Scratch of one thread: the patch, 8 column rows, a dummy output row.
+template <typename T>
+struct Scratch {
+  std::vector<T> P, rows, dummy;
+  Scratch(int64_t C, int64_t Co) : P(kP * kP * kP * C), rows(8 * 27 * C), dummy(std::max<int64_t>(Co, 1)) {}
+};
+
+// offsets of the 27 neighbours in the patch, and of the 8 siblings of the depth-2 cell at (pd, ph, pw)
+inline void patch_offsets(int64_t C, int64_t* kpatch) {
+  for (int k = 0; k < 27; ++k) kpatch[k] = pidx(k / 9, (k / 3) % 3, k % 3) * C;
+}
+inline void sibling_offsets(int pd, int ph, int pw, int64_t C, int64_t* off) {
+  for (int m = 0; m < 8; ++m) off[m] = pidx(pd + ((m >> 2) & 1), ph + ((m >> 1) & 1), pw + (m & 1)) * C;
+}
+
+// Fused forward of trees [t0, t1): out rows prefix[t0] .. (W: [27][C][Co]).
+template <typename T>
+inline void conv_trees(const View<T>& V, const Weights<T>& Wt, T* out, int64_t t0, int64_t t1, Scratch<T>& S) {
+  const int64_t C = V.C, K = 27 * C, Co = Wt.Co;
+  int64_t kpatch[27], krow[27];
+  patch_offsets(C, kpatch);
+  for (int k = 0; k < 27; ++k) krow[k] = k * C;
+  const T* xs[8];
+  T* outs[8];
+  int n = 0;  // pending rows of cells of size >= 2
+  auto flush = [&] {
+    for (int m = n; m < 8; ++m) { xs[m] = S.rows.data(); outs[m] = S.dummy.data(); }
+    contract8(xs, krow, Wt, outs);
+    n = 0;
+  };
+  for (int64_t t = t0; t < t1; ++t) {
     const int32_t* tr = V.trees + 4 * t;
-    const int64_t base = V.prefix[t] - row0;
+    T* ot = out + static_cast<int64_t>(V.prefix[t]) * Co;
+    tree_halo(V, t, S.P.data());
+    if (!isset(tr, 0)) {
+      T* row = S.rows.data() + n * K;
+      unsplit_column(S.P.data(), V.data + static_cast<int64_t>(V.prefix[t]) * C, C, row);
+      xs[n] = row;
+      outs[n] = ot;
+      if (++n == 8) flush();
+      continue;
+    }
+    tree_interior(V, t, S.P.data());
     for_each_leaf(tr, [&](int, int di, int d, int h, int w, int s) {
       if (s == 1) return;
-      scalar_t* row = col + (base + di) * K;
-      const int64_t D0 = 8 * gd + d, H0 = 8 * gh + h, W0 = 8 * gw + w;
-      if (s == 8) { big_cell_column(V, gn, D0, H0, W0, s, row); return; }
-      gather_patch(V, gn, D0 - 1, H0 - 1, W0 - 1, s + 2, vals.data());
-      patch_column(vals.data(), s, C, sw.data(), sh.data(), row);
+      T* row = S.rows.data() + n * K;
+      cell_column(S.P.data(), d, h, w, s, C, row);
+      xs[n] = row;
+      outs[n] = ot + static_cast<int64_t>(di) * Co;
+      if (++n == 8) flush();
     });
-    // size-1 leaves: 8 siblings per set depth-2 bit, consecutive in data order, sharing a 4^3 patch
+    // size-1 leaves: the 8 siblings of each set depth-2 bit, consecutive in data order
     int di = n_leaves_of_tree(tr) - 8 * cnt1(tr, 9, 73);
     for (int p = 9; p < 73; ++p) {
       if (!isset(tr, p)) continue;
       int pd, ph, pw;
       bit_origin(p, pd, ph, pw);
-      gather_patch(V, gn, 8 * gd + pd - 1, 8 * gh + ph - 1, 8 * gw + pw - 1, 4, vals.data());
-      for (int m = 0; m < 8; ++m, ++di) {
-        const int a = (m >> 2) & 1, b = (m >> 1) & 1, c = m & 1;
-        scalar_t* row = col + (base + di) * K;
-        for (int k = 0; k < 27; ++k) {
-          const scalar_t* x = vals.data() + (((a + k / 9) * 4 + b + (k / 3) % 3) * 4 + c + k % 3) * C;
-          std::copy(x, x + C, row + k * C);
-        }
-      }
+      int64_t off[8];
+      sibling_offsets(pd, ph, pw, C, off);
+      const T* sx[8];
+      T* so[8];
+      for (int m = 0; m < 8; ++m) { sx[m] = S.P.data() + off[m]; so[m] = ot + static_cast<int64_t>(di + m) * Co; }
+      contract8(sx, kpatch, Wt, so);
+      di += 8;
     }
   }
+  if (n > 0) flush();
+}
+
+// Columns of trees [t0, t1) into col (row r at col + (r - prefix[t0]) * 27 C; column index k * C + ci,
+// the layout of weight.permute(0, 2, 3, 4, 1).reshape(C_out, -1)).
+template <typename T>
+inline void column_trees(const View<T>& V, int64_t t0, int64_t t1, T* col, Scratch<T>& S) {
+  const int64_t C = V.C, K = 27 * C, row0 = V.prefix[t0];
+  int64_t kpatch[27];
+  patch_offsets(C, kpatch);
+  for (int64_t t = t0; t < t1; ++t) {
+    const int32_t* tr = V.trees + 4 * t;
+    T* ct = col + (V.prefix[t] - row0) * K;
+    tree_halo(V, t, S.P.data());
+    if (!isset(tr, 0)) {
+      unsplit_column(S.P.data(), V.data + static_cast<int64_t>(V.prefix[t]) * C, C, ct);
+      continue;
+    }
+    tree_interior(V, t, S.P.data());
+    for_each_leaf(tr, [&](int, int di, int d, int h, int w, int s) {
+      if (s > 1) cell_column(S.P.data(), d, h, w, s, C, ct + static_cast<int64_t>(di) * K);
+    });
+    int di = n_leaves_of_tree(tr) - 8 * cnt1(tr, 9, 73);
+    for (int p = 9; p < 73; ++p) {
+      if (!isset(tr, p)) continue;
+      int pd, ph, pw;
+      bit_origin(p, pd, ph, pw);
+      int64_t off[8];
+      sibling_offsets(pd, ph, pw, C, off);
+      for (int m = 0; m < 8; ++m, ++di)
+        for (int k = 0; k < 27; ++k) copy_c(S.P.data() + off[m] + kpatch[k], ct + di * K + k * C, C);
+    }
+  }
+}
+
+// The hot loops are compiled for several instruction sets and picked when the library loads (GCC
+// function multi-versioning): the build stays portable, AVX2 / AVX-512 machines use their FMAs.
+#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__)
+#define OCTREE_HOT __attribute__((target_clones("arch=x86-64-v4", "arch=x86-64-v3", "default"), flatten))
+#else
+#define OCTREE_HOT __attribute__((flatten))
+#endif
+
+OCTREE_HOT void conv_trees_hot(const View<float>& V, const Weights<float>& W, float* out, int64_t t0, int64_t t1,
+                               Scratch<float>& S) {
+  conv_trees(V, W, out, t0, t1, S);
+}
+OCTREE_HOT void conv_trees_hot(const View<double>& V, const Weights<double>& W, double* out, int64_t t0, int64_t t1,
+                               Scratch<double>& S) {
+  conv_trees(V, W, out, t0, t1, S);
+}
+OCTREE_HOT void column_trees_hot(const View<float>& V, int64_t t0, int64_t t1, float* col, Scratch<float>& S) {
+  column_trees(V, t0, t1, col, S);
+}
+OCTREE_HOT void column_trees_hot(const View<double>& V, int64_t t0, int64_t t1, double* col, Scratch<double>& S) {
+  column_trees(V, t0, t1, col, S);
 }
 
 // Splits the trees into consecutive pieces of at most ~max_rows leaves (a tree has <= 512).
@@ -237,11 +561,12 @@ void for_column_pieces(const View<scalar_t>& V, int64_t n_leaves, const at::Tens
   const int64_t n_pieces = static_cast<int64_t>(bounds.size()) - 1;
   at::parallel_for(0, n_pieces, 1, [&](int64_t p0, int64_t p1) {
     at::Tensor buf = at::empty({max_rows + 512, K}, opts);
+    Scratch<scalar_t> S(V.C, 0);
     for (int64_t p = p0; p < p1; ++p) {
       const int64_t t0 = bounds[p], t1 = bounds[p + 1];
       const int64_t r0 = V.prefix[t0], r1 = t1 < nb ? V.prefix[t1] : n_leaves;
       if (r1 <= r0) continue;
-      fill_columns(V, t0, t1, buf.data_ptr<scalar_t>());
+      column_trees_hot(V, t0, t1, buf.data_ptr<scalar_t>(), S);
       f(buf.narrow(0, 0, r1 - r0), r0, r1);
     }
   });
@@ -256,7 +581,25 @@ void check_weight(const at::Tensor& weight, const at::Tensor& data, const char* 
               " differs from data dtype ", data.scalar_type());
 }
 
+void check_bias(const at::Tensor& bias, const at::Tensor& data, int64_t Co, const char* who) {
+  check_float(bias, "bias", who);
+  TORCH_CHECK_VALUE(bias.dim() == 1 && bias.size(0) == Co && bias.scalar_type() == data.scalar_type(), who,
+                    ": bias must have shape (", Co, ",) and data's dtype, got ", bias.sizes(), " ", bias.scalar_type());
+}
+
 }  // namespace
+
+bool set_wide_kernels(bool on) {
+  const bool was = g_wide_kernels;
+  g_wide_kernels = on;
+  return was;
+}
+
+std::string conv_kernel(int64_t C, int64_t Co, const std::string& dtype) {
+  static const char* names[] = {"generic", "avx512-wide", "avx512-pairs"};
+  if (!g_wide_kernels) return names[kGeneric];
+  return names[dtype == "float64" ? choose_kernel<double>(C, Co) : choose_kernel<float>(C, Co)];
+}
 
 at::Tensor oc2col(const at::Tensor& trees, const at::Tensor& prefix, const at::Tensor& data, std::vector<int64_t> grid) {
   Grid G = check_structure(trees, prefix, grid, "oc2col");
@@ -267,8 +610,9 @@ at::Tensor oc2col(const at::Tensor& trees, const at::Tensor& prefix, const at::T
     const VoxelTable T = build_voxel_table(trees.data_ptr<int32_t>(), prefix.data_ptr<int32_t>(), G.blocks());
     View<scalar_t> V{trees.data_ptr<int32_t>(), prefix.data_ptr<int32_t>(), data.data_ptr<scalar_t>(), G, C, &T};
     scalar_t* cp = col.data_ptr<scalar_t>();
-    at::parallel_for(0, G.blocks(), 64, [&](int64_t b0, int64_t b1) {
-      fill_columns(V, b0, b1, cp + static_cast<int64_t>(V.prefix[b0]) * 27 * C);
+    at::parallel_for(0, G.blocks(), 16, [&](int64_t b0, int64_t b1) {
+      Scratch<scalar_t> S(C, 0);
+      column_trees_hot(V, b0, b1, cp + static_cast<int64_t>(V.prefix[b0]) * 27 * C, S);
     });
   });
   return col;
@@ -279,13 +623,37 @@ at::Tensor conv3x3x3(const at::Tensor& trees, const at::Tensor& prefix, const at
   Grid G = check_structure(trees, prefix, grid, "conv3x3x3");
   check_data(trees, prefix, data, "conv3x3x3");
   check_weight(weight, data, "conv3x3x3");
+  const int64_t Co = weight.size(0), L = data.size(0);
+  check_bias(bias, data, Co, "conv3x3x3");
+  auto out = at::empty({L, Co}, data.options());
+  const int64_t C = data.size(1);
+  auto w = weight.permute({2, 3, 4, 1, 0}).contiguous();  // [kd][kh][kw][C_in][C_out]
+  AT_DISPATCH_FLOATING_TYPES(data.scalar_type(), "conv3x3x3", [&] {
+    const Kernel kernel = g_wide_kernels ? choose_kernel<scalar_t>(C, Co) : kGeneric;
+    at::Tensor w2;  // [27][C/2][C_out][2]
+    if (kernel == kPairs) w2 = w.view({27, C / 2, 2, Co}).permute({0, 1, 3, 2}).contiguous();
+    const Weights<scalar_t> Wt{w.data_ptr<scalar_t>(), kernel == kPairs ? w2.data_ptr<scalar_t>() : nullptr,
+                               bias.data_ptr<scalar_t>(), C, Co, kernel};
+    const VoxelTable T = build_voxel_table(trees.data_ptr<int32_t>(), prefix.data_ptr<int32_t>(), G.blocks());
+    View<scalar_t> V{trees.data_ptr<int32_t>(), prefix.data_ptr<int32_t>(), data.data_ptr<scalar_t>(), G, C, &T};
+    at::parallel_for(0, G.blocks(), 8, [&](int64_t b0, int64_t b1) {
+      Scratch<scalar_t> S(C, Co);
+      conv_trees_hot(V, Wt, out.data_ptr<scalar_t>(), b0, b1, S);
+    });
+  });
+  return out;
+}
+
+at::Tensor conv3x3x3_gemm(const at::Tensor& trees, const at::Tensor& prefix, const at::Tensor& data,
+                          std::vector<int64_t> grid, const at::Tensor& weight, const at::Tensor& bias) {
+  Grid G = check_structure(trees, prefix, grid, "conv3x3x3_gemm");
+  check_data(trees, prefix, data, "conv3x3x3_gemm");
+  check_weight(weight, data, "conv3x3x3_gemm");
   const int64_t C = data.size(1), Co = weight.size(0), L = data.size(0);
-  check_float(bias, "bias", "conv3x3x3");
-  TORCH_CHECK_VALUE(bias.dim() == 1 && bias.size(0) == Co && bias.scalar_type() == data.scalar_type(),
-              "conv3x3x3: bias must have shape (", Co, ",) and data's dtype, got ", bias.sizes(), " ", bias.scalar_type());
+  check_bias(bias, data, Co, "conv3x3x3_gemm");
   auto out = at::empty({L, Co}, data.options());
   auto wt = weight.permute({0, 2, 3, 4, 1}).reshape({Co, 27 * C}).t();
-  AT_DISPATCH_FLOATING_TYPES(data.scalar_type(), "conv3x3x3", [&] {
+  AT_DISPATCH_FLOATING_TYPES(data.scalar_type(), "conv3x3x3_gemm", [&] {
     const VoxelTable T = build_voxel_table(trees.data_ptr<int32_t>(), prefix.data_ptr<int32_t>(), G.blocks());
     View<scalar_t> V{trees.data_ptr<int32_t>(), prefix.data_ptr<int32_t>(), data.data_ptr<scalar_t>(), G, C, &T};
     const auto b2 = bias.unsqueeze(0);

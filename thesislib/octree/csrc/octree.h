@@ -170,9 +170,13 @@ at::Tensor voxel_rows(const at::Tensor& trees, const at::Tensor& prefix, std::ve
                       const at::Tensor& coords);
 
 // conv.cpp
+bool set_wide_kernels(bool on);
+std::string conv_kernel(int64_t C, int64_t Co, const std::string& dtype);
 at::Tensor oc2col(const at::Tensor& trees, const at::Tensor& prefix, const at::Tensor& data, std::vector<int64_t> grid);
 at::Tensor conv3x3x3(const at::Tensor& trees, const at::Tensor& prefix, const at::Tensor& data, std::vector<int64_t> grid,
                      const at::Tensor& weight, const at::Tensor& bias);
+at::Tensor conv3x3x3_gemm(const at::Tensor& trees, const at::Tensor& prefix, const at::Tensor& data, std::vector<int64_t> grid,
+                          const at::Tensor& weight, const at::Tensor& bias);
 std::vector<at::Tensor> conv3x3x3_backward(const at::Tensor& trees, const at::Tensor& prefix, const at::Tensor& data,
                                            std::vector<int64_t> grid, const at::Tensor& weight, const at::Tensor& grad_out);
 
