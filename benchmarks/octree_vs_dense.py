@@ -28,7 +28,7 @@ from thesislib.octree import bench
 RESULTS = Path(__file__).resolve().parent / "results"
 
 FULL = dict(memory_res=(32, 64, 128, 256), conv_res=(64, 128, 256), reference_res=(64, 128),
-            net=((16, 8), (32, 8), (64, 8), (128, 8), (256, 1)), meshes=bench.MESHES, repeat={64: 7, 128: 5, 256: 2},
+            net=((8, 8), (16, 8), (32, 8), (64, 8), (128, 8), (256, 1)), meshes=bench.MESHES, repeat={64: 7, 128: 5, 256: 2},
             net_repeat=2)
 QUICK = dict(memory_res=(32, 64), conv_res=(32, 64), reference_res=(32,),
              net=((16, 2), (32, 2)), meshes=bench.MESHES[:2], repeat={32: 3, 64: 3},

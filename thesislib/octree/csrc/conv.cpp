@@ -549,6 +549,21 @@ std::vector<int64_t> piece_bounds(const int32_t* prefix, int64_t nb, int64_t max
   return bounds;
 }
 
+// Splits the trees into at most n_pieces consecutive pieces of about equal work for the fused
+// kernel (a tree costs about as much as 24 leaves, plus its leaves), so that the threads, which
+// take equal numbers of pieces, finish together.
+std::vector<int64_t> balanced_bounds(const int32_t* prefix, int64_t nb, int64_t n_leaves, int64_t n_pieces) {
+  const double per_piece = static_cast<double>(24 * nb + n_leaves) / static_cast<double>(std::max<int64_t>(n_pieces, 1));
+  std::vector<int64_t> bounds{0};
+  double acc = 0;
+  for (int64_t t = 0; t < nb; ++t) {
+    acc += 24 + ((t + 1 < nb ? prefix[t + 1] : n_leaves) - prefix[t]);
+    if (acc >= per_piece * static_cast<double>(bounds.size()) && t + 1 < nb) bounds.push_back(t + 1);
+  }
+  bounds.push_back(nb);
+  return bounds;
+}
+
 constexpr int64_t kPieceElems = int64_t(1) << 17;  // column-buffer elements per piece (512 KiB at float32)
 
 // Runs f(col_piece, r0, r1) for consecutive pieces of leaves [r0, r1) in parallel; col_piece is a
@@ -636,9 +651,10 @@ at::Tensor conv3x3x3(const at::Tensor& trees, const at::Tensor& prefix, const at
                                bias.data_ptr<scalar_t>(), C, Co, kernel};
     const VoxelTable T = build_voxel_table(trees.data_ptr<int32_t>(), prefix.data_ptr<int32_t>(), G.blocks());
     View<scalar_t> V{trees.data_ptr<int32_t>(), prefix.data_ptr<int32_t>(), data.data_ptr<scalar_t>(), G, C, &T};
-    at::parallel_for(0, G.blocks(), 8, [&](int64_t b0, int64_t b1) {
+    const auto bounds = balanced_bounds(V.prefix, G.blocks(), L, 4 * at::get_num_threads());
+    at::parallel_for(0, static_cast<int64_t>(bounds.size()) - 1, 1, [&](int64_t p0, int64_t p1) {
       Scratch<scalar_t> S(C, Co);
-      conv_trees_hot(V, Wt, out.data_ptr<scalar_t>(), b0, b1, S);
+      for (int64_t p = p0; p < p1; ++p) conv_trees_hot(V, Wt, out.data_ptr<scalar_t>(), bounds[p], bounds[p + 1], S);
     });
   });
   return out;
