@@ -28,38 +28,23 @@ def test_penalties_and_gradients_equal_autograd():
         np.testing.assert_allclose(g, t.grad.numpy())
 
 
-def test_weight_decay_equals_torch_sgd_weight_decay_option():
-    """Adding grad of lam*||theta||^2 is torch's SGD(weight_decay=2*lam)."""
-    params, lam = _params(1), 0.05
-    tparams = [torch.tensor(p.copy(), requires_grad=True) for p in params]
-    topt = torch.optim.SGD(tparams, lr=0.1, weight_decay=2 * lam)
-    ours = optim.SGD(eta=0.1)
-    rng = np.random.default_rng(2)
-    for _ in range(20):
-        grads = [rng.standard_normal(p.shape) for p in params]
-        ours.step(params, [g + d for g, d in zip(grads, reg.weight_decay_grad(params, lam))])
-        for t, g in zip(tparams, grads):
-            t.grad = torch.tensor(g)
-        topt.step()
-    for p, t in zip(params, tparams):
-        np.testing.assert_allclose(p, t.detach().numpy(), atol=1e-12)
-
-
-@pytest.mark.parametrize("ours, factory", [
+@pytest.mark.parametrize("ours, factory, atol", [
+    (lambda: optim.SGD(eta=0.1),
+     lambda p, wd: torch.optim.SGD(p, lr=0.1, weight_decay=wd), 1e-12),
     (lambda: optim.Momentum(eta=0.05, beta=0.9),
-     lambda p, wd: torch.optim.SGD(p, lr=0.05, momentum=0.9, weight_decay=wd)),
+     lambda p, wd: torch.optim.SGD(p, lr=0.05, momentum=0.9, weight_decay=wd), 1e-6),
     (lambda: optim.Nesterov(eta=0.05, beta=0.9),
-     lambda p, wd: torch.optim.SGD(p, lr=0.05, momentum=0.9, nesterov=True, weight_decay=wd)),
+     lambda p, wd: torch.optim.SGD(p, lr=0.05, momentum=0.9, nesterov=True, weight_decay=wd), 1e-6),
     (lambda: optim.Adagrad(eta=0.1),
-     lambda p, wd: torch.optim.Adagrad(p, lr=0.1, weight_decay=wd)),
+     lambda p, wd: torch.optim.Adagrad(p, lr=0.1, weight_decay=wd), 1e-6),
     (lambda: optim.RMSProp(eta=0.01, beta=0.9),
-     lambda p, wd: torch.optim.RMSprop(p, lr=0.01, alpha=0.9, weight_decay=wd)),
+     lambda p, wd: torch.optim.RMSprop(p, lr=0.01, alpha=0.9, weight_decay=wd), 1e-6),
     (lambda: optim.Adam(eta=0.02),
-     lambda p, wd: torch.optim.Adam(p, lr=0.02, weight_decay=wd)),
-], ids=["momentum", "nesterov", "adagrad", "rmsprop", "adam"])
-def test_weight_decay_gradient_equals_torch_weight_decay_for_every_optimizer(ours, factory):
+     lambda p, wd: torch.optim.Adam(p, lr=0.02, weight_decay=wd), 1e-6),
+], ids=["sgd", "momentum", "nesterov", "adagrad", "rmsprop", "adam"])
+def test_weight_decay_gradient_equals_torch_weight_decay_for_every_optimizer(ours, factory, atol):
     """Eq. (2.133)'s gradient added to the loss gradient is torch's (coupled) weight_decay=2*lam
-    for every optimizer of §2.3.3, over 200 steps, to 1e-6."""
+    for every optimizer of §2.3.3, over 200 steps (plain SGD to 1e-12, the others to 1e-6)."""
     params, lam = _params(3), 0.05
     tparams = [torch.tensor(p.copy(), requires_grad=True) for p in params]
     topt, opt = factory(tparams, 2 * lam), ours()
@@ -71,7 +56,7 @@ def test_weight_decay_gradient_equals_torch_weight_decay_for_every_optimizer(our
             t.grad = torch.tensor(g)
         topt.step()
     for p, t in zip(params, tparams):
-        np.testing.assert_allclose(p, t.detach().numpy(), rtol=0, atol=1e-6)
+        np.testing.assert_allclose(p, t.detach().numpy(), rtol=0, atol=atol)
 
 
 def test_l1_proximal_fixed_point_is_sparse():

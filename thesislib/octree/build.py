@@ -77,7 +77,7 @@ def load() -> ModuleType:
             module = cpp_extension.load(
                 name=EXT_NAME,
                 sources=[str(CSRC / s) for s in SOURCES],
-                extra_cflags=["-O3", "-fopenmp", "-fno-tree-loop-distribute-patterns"],
+                extra_cflags=["-O3", "-fopenmp", "-fno-tree-loop-distribute-patterns", "-Wno-psabi"],
                 extra_ldflags=["-fopenmp"],
                 extra_include_paths=[str(CSRC)],
                 build_directory=str(out),

@@ -24,6 +24,7 @@
 // the fused kernel: conv3x3x3_gemm = oc2col + one GEMM per chunk of leaves).
 #include "octree.h"
 
+#include <type_traits>
 #include <vector>
 
 #if defined(__x86_64__)
@@ -62,6 +63,7 @@ inline VoxelTable build_voxel_table(const int32_t* trees, const int32_t* prefix,
   return T;
 }
 
+// The input of a kernel: structure, data and the voxel -> leaf table of its split trees.
 template <typename scalar_t>
 struct View {
   const int32_t* trees;
@@ -69,8 +71,15 @@ struct View {
   const scalar_t* data;
   Grid G;
   int64_t C;
-  const VoxelTable* table;
+  VoxelTable table;
 };
+
+template <typename scalar_t>
+View<scalar_t> make_view(const at::Tensor& trees, const at::Tensor& prefix, const at::Tensor& data, const Grid& G) {
+  const int32_t* t = trees.data_ptr<int32_t>();
+  const int32_t* p = prefix.data_ptr<int32_t>();
+  return {t, p, data.data_ptr<scalar_t>(), G, data.size(1), build_voxel_table(t, p, G.blocks())};
+}
 
 // ------------------------------------------------------------------------------- 256-bit vectors
 // GCC/Clang vector extensions: one vector of output channels (8 floats or 4 doubles); the
@@ -154,8 +163,8 @@ void tree_halo(const View<T>& V, int64_t t, T* P) {
     const int64_t nd = gd + ed, nh = gh + eh, nw = gw + ew;
     const bool inside = nd >= 0 && nh >= 0 && nw >= 0 && nd < V.G.d && nh < V.G.h && nw < V.G.w;
     const int64_t tn = inside ? V.G.idx(gn, nd, nh, nw) : -1;
-    const int32_t slot = inside ? V.table->slot[tn] : -1;
-    const int32_t* rows = slot >= 0 ? V.table->rows.data() + static_cast<int64_t>(slot) * 512 : nullptr;
+    const int32_t slot = inside ? V.table.slot[tn] : -1;
+    const int32_t* rows = slot >= 0 ? V.table.rows.data() + static_cast<int64_t>(slot) * 512 : nullptr;
     const T* single = inside && slot < 0 ? V.data + static_cast<int64_t>(V.prefix[tn]) * C : nullptr;
     if (!inside || single) {  // zero padding or a neighbour that is one leaf: a constant slab
       for (int a = a0; a < a1; ++a)
@@ -202,6 +211,16 @@ inline void windows3(X&& x, int s, L* o, int o_stride) {
   o[2 * o_stride] = a1 - x(1) + x(s + 1);
 }
 
+// Given the w-windows sw[(x*m + y)*3 + c] of an m^3 window (m = s + 2), the 27 sums
+// r[(a*3 + b)*3 + c] over the s^3 boxes: windows along h, then along d.
+template <typename L>
+inline void windows_hd(const L* sw, int m, int s, L* r) {
+  L sh[kP * 9];  // sh[(x*3 + b)*3 + c]
+  for (int x = 0; x < m; ++x)
+    for (int c = 0; c < 3; ++c) windows3<L>([&](int j) { return sw[(x * m + j) * 3 + c]; }, s, sh + x * 9 + c, 3);
+  for (int bc = 0; bc < 9; ++bc) windows3<L>([&](int j) { return sh[j * 9 + bc]; }, s, r + bc, 9);
+}
+
 // Column row[k * C + ci] (k = kd*9 + kh*3 + kw) of the cell of size s >= 2 at local (d, h, w): the
 // 27 averages over the cell shifted by (kd-1, kh-1, kw-1), from its (s+2)^3 patch window at padded
 // (d, h, w), separably (w, then h, then d), one channel block at a time.
@@ -211,17 +230,13 @@ void cell_column(const T* P, int d, int h, int w, int s, int64_t C, T* row) {
   const T inv = T(1) / static_cast<T>(s * s * s);
   for_lanes<T>(C, [&]<typename Ln>(int64_t c0) {
     using L = typename Ln::type;
-    L sw[kP * kP * 3], sh[kP * 9], r[27];
+    L sw[kP * kP * 3], r[27];
     for (int x = 0; x < m; ++x)  // sw[(x*m + y)*3 + c]: windows along w
       for (int y = 0; y < m; ++y) {
         const T* src = P + pidx(d + x, h + y, w) * C + c0;
         windows3<L>([&](int j) { return Ln::load(src + j * C); }, s, sw + (x * m + y) * 3, 1);
       }
-    for (int x = 0; x < m; ++x)  // sh[(x*3 + b)*3 + c]: windows along h
-      for (int c = 0; c < 3; ++c)
-        windows3<L>([&](int j) { return sw[(x * m + j) * 3 + c]; }, s, sh + x * 9 + c, 3);
-    for (int bc = 0; bc < 9; ++bc)  // r[(a*3 + b)*3 + c]: windows along d
-      windows3<L>([&](int j) { return sh[j * 9 + bc]; }, s, r + bc, 9);
+    windows_hd(sw, m, s, r);
     for (int k = 0; k < 27; ++k) Ln::store(row + k * C + c0, r[k] * inv);
   });
 }
@@ -235,7 +250,7 @@ void unsplit_column(const T* P, const T* v, int64_t C, T* row) {
   const T inv = T(1) / T(512);
   for_lanes<T>(C, [&]<typename Ln>(int64_t c0) {
     using L = typename Ln::type;
-    L sw[kP * kP * 3], sh[kP * 9], r[27];
+    L sw[kP * kP * 3], r[27];
     const L zero = L{} * T(0);
     for (int x = 0; x < m; ++x)
       for (int y = 0; y < m; ++y) {
@@ -249,10 +264,7 @@ void unsplit_column(const T* P, const T* v, int64_t C, T* row) {
           windows3<L>([&](int j) { return Ln::load(src + j * C); }, s, o, 1);
         }
       }
-    for (int x = 0; x < m; ++x)
-      for (int c = 0; c < 3; ++c)
-        windows3<L>([&](int j) { return sw[(x * m + j) * 3 + c]; }, s, sh + x * 9 + c, 3);
-    for (int bc = 0; bc < 9; ++bc) windows3<L>([&](int j) { return sh[j * 9 + bc]; }, s, r + bc, 9);
+    windows_hd(sw, m, s, r);
     const L val = Ln::load(v + c0);
     for (int k = 0; k < 27; ++k) {
       const int n = (k / 9 == 1 ? 8 : 7) * ((k / 3) % 3 == 1 ? 8 : 7) * (k % 3 == 1 ? 8 : 7);
@@ -323,42 +335,42 @@ bool cpu_has_avx512() {
   return ok;
 }
 
-OCTREE_AVX512 void contract8_wide(const float* const* xs, const int64_t* koff, const Weights<float>& K, float* const* outs) {
-  const int64_t C = K.C, Co = K.Co;
-  for (int64_t co0 = 0; co0 < Co; co0 += 16) {
-    __m512 acc[8];
-    const __m512 b = _mm512_loadu_ps(K.bias + co0);
-    for (int m = 0; m < 8; ++m) acc[m] = b;
-    for (int k = 0; k < 27; ++k) {
-      const float* wk = K.W + k * C * Co + co0;
-      const int64_t ko = koff[k];
-      for (int64_t ci = 0; ci < C; ++ci) {
-        const __m512 wv = _mm512_loadu_ps(wk + ci * Co);
-#pragma GCC unroll 8
-        for (int m = 0; m < 8; ++m) acc[m] = _mm512_fmadd_ps(_mm512_set1_ps(xs[m][ko + ci]), wv, acc[m]);
-      }
-    }
-    for (int m = 0; m < 8; ++m) _mm512_storeu_ps(outs[m] + co0, acc[m]);
-  }
-}
+// 512-bit registers of float / double.
+template <typename T> struct Avx512;
+template <> struct Avx512<float> {
+  using V = __m512;
+  static constexpr int width = 16;
+  OCTREE_AVX512 static V load(const float* p) { return _mm512_loadu_ps(p); }
+  OCTREE_AVX512 static void store(float* p, V v) { _mm512_storeu_ps(p, v); }
+  OCTREE_AVX512 static V fma(float x, V w, V acc) { return _mm512_fmadd_ps(_mm512_set1_ps(x), w, acc); }
+};
+template <> struct Avx512<double> {
+  using V = __m512d;
+  static constexpr int width = 8;
+  OCTREE_AVX512 static V load(const double* p) { return _mm512_loadu_pd(p); }
+  OCTREE_AVX512 static void store(double* p, V v) { _mm512_storeu_pd(p, v); }
+  OCTREE_AVX512 static V fma(double x, V w, V acc) { return _mm512_fmadd_pd(_mm512_set1_pd(x), w, acc); }
+};
 
-OCTREE_AVX512 void contract8_wide(const double* const* xs, const int64_t* koff, const Weights<double>& K,
-                                  double* const* outs) {
+// contract8 with 512-bit vectors of output channels (C_out a multiple of the width).
+template <typename T>
+OCTREE_AVX512 void contract8_wide(const T* const* xs, const int64_t* koff, const Weights<T>& K, T* const* outs) {
+  using A = Avx512<T>;
   const int64_t C = K.C, Co = K.Co;
-  for (int64_t co0 = 0; co0 < Co; co0 += 8) {
-    __m512d acc[8];
-    const __m512d b = _mm512_loadu_pd(K.bias + co0);
+  for (int64_t co0 = 0; co0 < Co; co0 += A::width) {
+    typename A::V acc[8];
+    const typename A::V b = A::load(K.bias + co0);
     for (int m = 0; m < 8; ++m) acc[m] = b;
     for (int k = 0; k < 27; ++k) {
-      const double* wk = K.W + k * C * Co + co0;
+      const T* wk = K.W + k * C * Co + co0;
       const int64_t ko = koff[k];
       for (int64_t ci = 0; ci < C; ++ci) {
-        const __m512d wv = _mm512_loadu_pd(wk + ci * Co);
+        const typename A::V wv = A::load(wk + ci * Co);
 #pragma GCC unroll 8
-        for (int m = 0; m < 8; ++m) acc[m] = _mm512_fmadd_pd(_mm512_set1_pd(xs[m][ko + ci]), wv, acc[m]);
+        for (int m = 0; m < 8; ++m) acc[m] = A::fma(xs[m][ko + ci], wv, acc[m]);
       }
     }
-    for (int m = 0; m < 8; ++m) _mm512_storeu_pd(outs[m] + co0, acc[m]);
+    for (int m = 0; m < 8; ++m) A::store(outs[m] + co0, acc[m]);
   }
 }
 
@@ -390,27 +402,29 @@ OCTREE_AVX512 void contract8_pairs(const float* const* xs, const int64_t* koff, 
   }
 }
 
-void contract8_pairs(const double* const*, const int64_t*, const Weights<double>&, double* const*) {}  // never chosen
-
-template <typename T>
-Kernel choose_kernel(int64_t C, int64_t Co) {
-  if (!cpu_has_avx512() || C == 0) return kGeneric;
-  if (Co % (64 / sizeof(T)) == 0) return kWide;
-  if (sizeof(T) == 4 && Co % 8 == 0 && C % 2 == 0) return kPairs;
-  return kGeneric;
-}
-#else
-template <typename T> void contract8_wide(const T* const*, const int64_t*, const Weights<T>&, T* const*) {}
-template <typename T> void contract8_pairs(const T* const*, const int64_t*, const Weights<T>&, T* const*) {}
-template <typename T> Kernel choose_kernel(int64_t, int64_t) { return kGeneric; }
 #endif
 
 bool g_wide_kernels = true;  // tests switch the AVX-512 kernels off to check the generic one
 
+// The contraction conv3x3x3 uses for C_in = C, C_out = Co on this CPU.
+template <typename T>
+Kernel choose_kernel(int64_t C, int64_t Co) {
+#ifdef OCTREE_AVX512
+  if (!g_wide_kernels || !cpu_has_avx512() || C == 0) return kGeneric;
+  if (Co % Avx512<T>::width == 0) return kWide;
+  if (std::is_same_v<T, float> && Co % 8 == 0 && C % 2 == 0) return kPairs;
+#endif
+  (void)C, (void)Co;
+  return kGeneric;
+}
+
 template <typename T>
 inline void contract8(const T* const* xs, const int64_t* koff, const Weights<T>& K, T* const* outs) {
+#ifdef OCTREE_AVX512
   if (K.kernel == kWide) return contract8_wide(xs, koff, K, outs);
-  if (K.kernel == kPairs) return contract8_pairs(xs, koff, K, outs);
+  if constexpr (std::is_same_v<T, float>)
+    if (K.kernel == kPairs) return contract8_pairs(xs, koff, K, outs);
+#endif
   int64_t co = 0;
   for (; co + kLanes<T> <= K.Co; co += kLanes<T>) contract8_vec(xs, koff, K.C, K.Co, co, K.W, K.bias, outs);
   for (; co < K.Co; ++co) contract8_one(xs, koff, K.C, K.Co, co, K.W, K.bias, outs);
@@ -431,7 +445,37 @@ inline void sibling_offsets(int pd, int ph, int pw, int64_t C, int64_t* off) {
   for (int m = 0; m < 8; ++m) off[m] = pidx(pd + ((m >> 2) & 1), ph + ((m >> 1) & 1), pw + (m & 1)) * C;
 }
 
-// Fused forward of trees [t0, t1): out rows prefix[t0] .. (W: [27][C][Co]).
+// Fills the patch of tree t and hands out its columns: cell(di, column) for every leaf of size
+// >= 2 (column(row) writes its 27 C averages to row), group(di, off) for every 8 siblings of size
+// 1 with data indices di .. di+7 (their patch offsets off[0..8)); di is the leaf's index in t.
+template <typename T, typename Cell, typename Group>
+inline void walk_tree(const View<T>& V, int64_t t, T* P, Cell&& cell, Group&& group) {
+  const int64_t C = V.C;
+  const int32_t* tr = V.trees + 4 * t;
+  tree_halo(V, t, P);
+  if (!isset(tr, 0)) {
+    const T* x = V.data + static_cast<int64_t>(V.prefix[t]) * C;
+    cell(0, [&](T* row) { unsplit_column(P, x, C, row); });
+    return;
+  }
+  tree_interior(V, t, P);
+  for_each_leaf(tr, [&](int, int di, int d, int h, int w, int s) {
+    if (s > 1) cell(di, [&](T* row) { cell_column(P, d, h, w, s, C, row); });
+  });
+  // size-1 leaves: the 8 siblings of each set depth-2 bit, consecutive in data order
+  int di = n_leaves_of_tree(tr) - 8 * cnt1(tr, 9, 73);
+  for (int p = 9; p < 73; ++p) {
+    if (!isset(tr, p)) continue;
+    int pd, ph, pw;
+    bit_origin(p, pd, ph, pw);
+    int64_t off[8];
+    sibling_offsets(pd, ph, pw, C, off);
+    group(di, off);
+    di += 8;
+  }
+}
+
+// Fused forward of trees [t0, t1) into the output rows of those trees.
 template <typename T>
 inline void conv_trees(const View<T>& V, const Weights<T>& Wt, T* out, int64_t t0, int64_t t1, Scratch<T>& S) {
   const int64_t C = V.C, K = 27 * C, Co = Wt.Co;
@@ -440,47 +484,28 @@ inline void conv_trees(const View<T>& V, const Weights<T>& Wt, T* out, int64_t t
   for (int k = 0; k < 27; ++k) krow[k] = k * C;
   const T* xs[8];
   T* outs[8];
-  int n = 0;  // pending rows of cells of size >= 2
+  int n = 0;  // pending rows of cells of size >= 2, contracted 8 at a time
   auto flush = [&] {
     for (int m = n; m < 8; ++m) { xs[m] = S.rows.data(); outs[m] = S.dummy.data(); }
     contract8(xs, krow, Wt, outs);
     n = 0;
   };
   for (int64_t t = t0; t < t1; ++t) {
-    const int32_t* tr = V.trees + 4 * t;
     T* ot = out + static_cast<int64_t>(V.prefix[t]) * Co;
-    tree_halo(V, t, S.P.data());
-    if (!isset(tr, 0)) {
-      T* row = S.rows.data() + n * K;
-      unsplit_column(S.P.data(), V.data + static_cast<int64_t>(V.prefix[t]) * C, C, row);
-      xs[n] = row;
-      outs[n] = ot;
-      if (++n == 8) flush();
-      continue;
-    }
-    tree_interior(V, t, S.P.data());
-    for_each_leaf(tr, [&](int, int di, int d, int h, int w, int s) {
-      if (s == 1) return;
-      T* row = S.rows.data() + n * K;
-      cell_column(S.P.data(), d, h, w, s, C, row);
-      xs[n] = row;
-      outs[n] = ot + static_cast<int64_t>(di) * Co;
-      if (++n == 8) flush();
-    });
-    // size-1 leaves: the 8 siblings of each set depth-2 bit, consecutive in data order
-    int di = n_leaves_of_tree(tr) - 8 * cnt1(tr, 9, 73);
-    for (int p = 9; p < 73; ++p) {
-      if (!isset(tr, p)) continue;
-      int pd, ph, pw;
-      bit_origin(p, pd, ph, pw);
-      int64_t off[8];
-      sibling_offsets(pd, ph, pw, C, off);
-      const T* sx[8];
-      T* so[8];
-      for (int m = 0; m < 8; ++m) { sx[m] = S.P.data() + off[m]; so[m] = ot + static_cast<int64_t>(di + m) * Co; }
-      contract8(sx, kpatch, Wt, so);
-      di += 8;
-    }
+    walk_tree(V, t, S.P.data(),
+              [&](int di, auto&& column) {
+                T* row = S.rows.data() + n * K;
+                column(row);
+                xs[n] = row;
+                outs[n] = ot + static_cast<int64_t>(di) * Co;
+                if (++n == 8) flush();
+              },
+              [&](int di, const int64_t* off) {
+                const T* sx[8];
+                T* so[8];
+                for (int m = 0; m < 8; ++m) { sx[m] = S.P.data() + off[m]; so[m] = ot + static_cast<int64_t>(di + m) * Co; }
+                contract8(sx, kpatch, Wt, so);
+              });
   }
   if (n > 0) flush();
 }
@@ -493,27 +518,13 @@ inline void column_trees(const View<T>& V, int64_t t0, int64_t t1, T* col, Scrat
   int64_t kpatch[27];
   patch_offsets(C, kpatch);
   for (int64_t t = t0; t < t1; ++t) {
-    const int32_t* tr = V.trees + 4 * t;
     T* ct = col + (V.prefix[t] - row0) * K;
-    tree_halo(V, t, S.P.data());
-    if (!isset(tr, 0)) {
-      unsplit_column(S.P.data(), V.data + static_cast<int64_t>(V.prefix[t]) * C, C, ct);
-      continue;
-    }
-    tree_interior(V, t, S.P.data());
-    for_each_leaf(tr, [&](int, int di, int d, int h, int w, int s) {
-      if (s > 1) cell_column(S.P.data(), d, h, w, s, C, ct + static_cast<int64_t>(di) * K);
-    });
-    int di = n_leaves_of_tree(tr) - 8 * cnt1(tr, 9, 73);
-    for (int p = 9; p < 73; ++p) {
-      if (!isset(tr, p)) continue;
-      int pd, ph, pw;
-      bit_origin(p, pd, ph, pw);
-      int64_t off[8];
-      sibling_offsets(pd, ph, pw, C, off);
-      for (int m = 0; m < 8; ++m, ++di)
-        for (int k = 0; k < 27; ++k) copy_c(S.P.data() + off[m] + kpatch[k], ct + di * K + k * C, C);
-    }
+    walk_tree(V, t, S.P.data(), [&](int di, auto&& column) { column(ct + static_cast<int64_t>(di) * K); },
+              [&](int di, const int64_t* off) {
+                for (int m = 0; m < 8; ++m)
+                  for (int k = 0; k < 27; ++k)
+                    copy_c(S.P.data() + off[m] + kpatch[k], ct + static_cast<int64_t>(di + m) * K + k * C, C);
+              });
   }
 }
 
@@ -549,11 +560,12 @@ std::vector<int64_t> piece_bounds(const int32_t* prefix, int64_t nb, int64_t max
   return bounds;
 }
 
-// Splits the trees into at most n_pieces consecutive pieces of about equal work for the fused
-// kernel (a tree costs about as much as 24 leaves, plus its leaves), so that the threads, which
+// Splits the trees into at most n_pieces consecutive pieces of about equal work for the
+// tree-parallel kernels (a tree costs about as much as 24 leaves, plus its leaves), so that the threads, which
 // take equal numbers of pieces, finish together.
 std::vector<int64_t> balanced_bounds(const int32_t* prefix, int64_t nb, int64_t n_leaves, int64_t n_pieces) {
   const double per_piece = static_cast<double>(24 * nb + n_leaves) / static_cast<double>(std::max<int64_t>(n_pieces, 1));
+  if (nb == 0) return {0};  // no pieces
   std::vector<int64_t> bounds{0};
   double acc = 0;
   for (int64_t t = 0; t < nb; ++t) {
@@ -596,10 +608,17 @@ void check_weight(const at::Tensor& weight, const at::Tensor& data, const char* 
               " differs from data dtype ", data.scalar_type());
 }
 
-void check_bias(const at::Tensor& bias, const at::Tensor& data, int64_t Co, const char* who) {
+// The checks of a forward convolution's arguments; returns the grid.
+Grid check_conv(const at::Tensor& trees, const at::Tensor& prefix, const at::Tensor& data, std::vector<int64_t> grid,
+                const at::Tensor& weight, const at::Tensor& bias, const char* who) {
+  Grid G = check_structure(trees, prefix, grid, who);
+  check_data(trees, prefix, data, who);
+  check_weight(weight, data, who);
+  const int64_t Co = weight.size(0);
   check_float(bias, "bias", who);
   TORCH_CHECK_VALUE(bias.dim() == 1 && bias.size(0) == Co && bias.scalar_type() == data.scalar_type(), who,
                     ": bias must have shape (", Co, ",) and data's dtype, got ", bias.sizes(), " ", bias.scalar_type());
+  return G;
 }
 
 }  // namespace
@@ -612,7 +631,6 @@ bool set_wide_kernels(bool on) {
 
 std::string conv_kernel(int64_t C, int64_t Co, const std::string& dtype) {
   static const char* names[] = {"generic", "avx512-wide", "avx512-pairs"};
-  if (!g_wide_kernels) return names[kGeneric];
   return names[dtype == "float64" ? choose_kernel<double>(C, Co) : choose_kernel<float>(C, Co)];
 }
 
@@ -622,12 +640,13 @@ at::Tensor oc2col(const at::Tensor& trees, const at::Tensor& prefix, const at::T
   const int64_t C = data.size(1);
   auto col = at::empty({data.size(0), 27 * C}, data.options());
   AT_DISPATCH_FLOATING_TYPES(data.scalar_type(), "oc2col", [&] {
-    const VoxelTable T = build_voxel_table(trees.data_ptr<int32_t>(), prefix.data_ptr<int32_t>(), G.blocks());
-    View<scalar_t> V{trees.data_ptr<int32_t>(), prefix.data_ptr<int32_t>(), data.data_ptr<scalar_t>(), G, C, &T};
+    const View<scalar_t> V = make_view<scalar_t>(trees, prefix, data, G);
     scalar_t* cp = col.data_ptr<scalar_t>();
-    at::parallel_for(0, G.blocks(), 16, [&](int64_t b0, int64_t b1) {
+    const auto bounds = balanced_bounds(V.prefix, G.blocks(), data.size(0), 4 * at::get_num_threads());
+    at::parallel_for(0, static_cast<int64_t>(bounds.size()) - 1, 1, [&](int64_t p0, int64_t p1) {
       Scratch<scalar_t> S(C, 0);
-      column_trees_hot(V, b0, b1, cp + static_cast<int64_t>(V.prefix[b0]) * 27 * C, S);
+      for (int64_t p = p0; p < p1; ++p)
+        column_trees_hot(V, bounds[p], bounds[p + 1], cp + static_cast<int64_t>(V.prefix[bounds[p]]) * 27 * C, S);
     });
   });
   return col;
@@ -635,22 +654,18 @@ at::Tensor oc2col(const at::Tensor& trees, const at::Tensor& prefix, const at::T
 
 at::Tensor conv3x3x3(const at::Tensor& trees, const at::Tensor& prefix, const at::Tensor& data, std::vector<int64_t> grid,
                      const at::Tensor& weight, const at::Tensor& bias) {
-  Grid G = check_structure(trees, prefix, grid, "conv3x3x3");
-  check_data(trees, prefix, data, "conv3x3x3");
-  check_weight(weight, data, "conv3x3x3");
+  Grid G = check_conv(trees, prefix, data, grid, weight, bias, "conv3x3x3");
   const int64_t Co = weight.size(0), L = data.size(0);
-  check_bias(bias, data, Co, "conv3x3x3");
   auto out = at::empty({L, Co}, data.options());
   const int64_t C = data.size(1);
   auto w = weight.permute({2, 3, 4, 1, 0}).contiguous();  // [kd][kh][kw][C_in][C_out]
   AT_DISPATCH_FLOATING_TYPES(data.scalar_type(), "conv3x3x3", [&] {
-    const Kernel kernel = g_wide_kernels ? choose_kernel<scalar_t>(C, Co) : kGeneric;
+    const Kernel kernel = choose_kernel<scalar_t>(C, Co);
     at::Tensor w2;  // [27][C/2][C_out][2]
     if (kernel == kPairs) w2 = w.view({27, C / 2, 2, Co}).permute({0, 1, 3, 2}).contiguous();
     const Weights<scalar_t> Wt{w.data_ptr<scalar_t>(), kernel == kPairs ? w2.data_ptr<scalar_t>() : nullptr,
                                bias.data_ptr<scalar_t>(), C, Co, kernel};
-    const VoxelTable T = build_voxel_table(trees.data_ptr<int32_t>(), prefix.data_ptr<int32_t>(), G.blocks());
-    View<scalar_t> V{trees.data_ptr<int32_t>(), prefix.data_ptr<int32_t>(), data.data_ptr<scalar_t>(), G, C, &T};
+    const View<scalar_t> V = make_view<scalar_t>(trees, prefix, data, G);
     const auto bounds = balanced_bounds(V.prefix, G.blocks(), L, 4 * at::get_num_threads());
     at::parallel_for(0, static_cast<int64_t>(bounds.size()) - 1, 1, [&](int64_t p0, int64_t p1) {
       Scratch<scalar_t> S(C, Co);
@@ -662,16 +677,12 @@ at::Tensor conv3x3x3(const at::Tensor& trees, const at::Tensor& prefix, const at
 
 at::Tensor conv3x3x3_gemm(const at::Tensor& trees, const at::Tensor& prefix, const at::Tensor& data,
                           std::vector<int64_t> grid, const at::Tensor& weight, const at::Tensor& bias) {
-  Grid G = check_structure(trees, prefix, grid, "conv3x3x3_gemm");
-  check_data(trees, prefix, data, "conv3x3x3_gemm");
-  check_weight(weight, data, "conv3x3x3_gemm");
+  Grid G = check_conv(trees, prefix, data, grid, weight, bias, "conv3x3x3_gemm");
   const int64_t C = data.size(1), Co = weight.size(0), L = data.size(0);
-  check_bias(bias, data, Co, "conv3x3x3_gemm");
   auto out = at::empty({L, Co}, data.options());
   auto wt = weight.permute({0, 2, 3, 4, 1}).reshape({Co, 27 * C}).t();
   AT_DISPATCH_FLOATING_TYPES(data.scalar_type(), "conv3x3x3_gemm", [&] {
-    const VoxelTable T = build_voxel_table(trees.data_ptr<int32_t>(), prefix.data_ptr<int32_t>(), G.blocks());
-    View<scalar_t> V{trees.data_ptr<int32_t>(), prefix.data_ptr<int32_t>(), data.data_ptr<scalar_t>(), G, C, &T};
+    const View<scalar_t> V = make_view<scalar_t>(trees, prefix, data, G);
     const auto b2 = bias.unsqueeze(0);
     for_column_pieces(V, L, data.options(), [&](const at::Tensor& c, int64_t r0, int64_t r1) {
       auto o = out.narrow(0, r0, r1 - r0);
@@ -694,8 +705,7 @@ std::vector<at::Tensor> conv3x3x3_backward(const at::Tensor& trees, const at::Te
   // grad weight = sum over chunks col^T grad_out; grad bias = sum of grad_out
   auto gw = at::zeros({Co, 27 * C}, data.options());
   AT_DISPATCH_FLOATING_TYPES(data.scalar_type(), "conv3x3x3_backward", [&] {
-    const VoxelTable T = build_voxel_table(trees.data_ptr<int32_t>(), prefix.data_ptr<int32_t>(), G.blocks());
-    View<scalar_t> V{trees.data_ptr<int32_t>(), prefix.data_ptr<int32_t>(), data.data_ptr<scalar_t>(), G, C, &T};
+    const View<scalar_t> V = make_view<scalar_t>(trees, prefix, data, G);
     std::vector<at::Tensor> partial(at::get_num_threads());
     for_column_pieces(V, L, data.options(), [&](const at::Tensor& c, int64_t r0, int64_t r1) {
       at::Tensor& acc = partial[at::get_thread_num()];
