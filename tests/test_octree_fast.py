@@ -246,6 +246,9 @@ def test_fused_conv_every_kernel_equals_dense_conv3d_pooled(ro, chans, dtype, wi
         ext.set_wide_kernels(old)
     tol = 1e-5 if dtype == torch.float32 else 1e-12
     close(got, want, rtol=tol, atol=tol * float(want.abs().max()))
+    # the second implementation, oc2col + GEMM
+    gemm = ext.conv3x3x3_gemm(fo.trees, fo.prefix_leafs, fo.data, list(fo.grid), w.to(dtype), b.to(dtype))
+    close(gemm, want, rtol=tol, atol=tol * float(want.abs().max()))
 
 
 def test_conv3x3x3_float32_large_cells_and_chunks():
