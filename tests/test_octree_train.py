@@ -95,9 +95,6 @@ def _ddp_worker(rank, world, init, tr, te, cfg, out):
         dist.destroy_process_group()
 
 
-@pytest.mark.xfail(reason="known open issue (D2, 2026-12-16): after one Adam step through train.run the 2-process "
-                   "weights differ from 1 process at ~1e-4 in BN weights, although the gradients of one step with "
-                   "the same sync BN + DDP agree to 1e-14 (checked by hand); to be found", strict=False)
 @pytest.mark.parametrize("task", ["classification", "orientation"])
 def test_ddp_two_processes_equal_one_process_on_the_same_global_batch(tmp_path, task):
     tr, te = ListSet(4, 8, task, 5), ListSet(4, 8, task, 6)

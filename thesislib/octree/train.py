@@ -367,6 +367,10 @@ def run(cfg: TrainConfig, train_set, test_set, out_dir: str | os.PathLike | None
 
     torch.manual_seed(cfg.seed)
     model = models.build(cfg.task, cfg.resolution, cfg.octree).to(getattr(torch, cfg.dtype))
+    if world > 1:
+        # before the optimiser is built: the synchronised BN modules carry new Parameter objects
+        # (same names, order and values), and an optimiser built first would never update them
+        models.convert_sync_batchnorm(model)
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     state = dict(epoch=0, step=0, global_step=0, history=[], train_time_s=0.0, step_times=[],
                  peak_step_mb=None)
@@ -382,7 +386,6 @@ def run(cfg: TrainConfig, train_set, test_set, out_dir: str | os.PathLike | None
             log(f"[{cfg.name}] resumed at epoch {state['epoch']} step {state['step']} ({ckpt_file})")
     net = model
     if world > 1:
-        models.convert_sync_batchnorm(model)
         net = torch.nn.parallel.DistributedDataParallel(model, broadcast_buffers=False)  # BN buffers are synchronised by the sync BN
 
     def save_ckpt():
