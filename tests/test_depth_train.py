@@ -214,6 +214,28 @@ def test_resume_equals_uninterrupted(renders, tmp_path):
         train(_cfg(renders, tmp_path / "part", lr=5e-4), progress=False)
 
 
+def test_init_starts_from_the_given_weights(renders, tmp_path):
+    train(_cfg(renders, tmp_path / "a", epochs=2), progress=False)
+    start = _weights(tmp_path / "a" / "best.pt")
+    # one Adam step moves each weight by about lr: with lr 1e-30 the run keeps the init
+    train(_cfg(renders, tmp_path / "b", epochs=1, lr=1e-30, init=str(tmp_path / "a" / "best.pt")),
+          progress=False)
+    got = _weights(tmp_path / "b" / "last.pt")
+    for k in start:
+        torch.testing.assert_close(got[k], start[k], rtol=0, atol=1e-20)
+    # without init the same config starts elsewhere (orthogonal initialization)
+    train(_cfg(renders, tmp_path / "c", epochs=1, lr=1e-30), progress=False)
+    assert any((_weights(tmp_path / "c" / "last.pt")[k] - start[k]).abs().max() > 1e-3
+               for k in start)
+    with pytest.raises(ValueError, match="holds network"):
+        train(_cfg(renders, tmp_path / "d", epochs=1, init=str(tmp_path / "a" / "best.pt"),
+                   model={"name": "MSRCNN", "n": 2, "up": "d", "residual": True, "width": 4}),
+              progress=False)
+    with pytest.raises(ValueError, match="does not exist"):
+        train(_cfg(renders, tmp_path / "e", epochs=1, init=str(tmp_path / "nope.pt")),
+              progress=False)
+
+
 def test_cli_yaml(renders, tmp_path):
     import yaml
     cfg = _cfg(renders, tmp_path / "cli", epochs=1, max_steps_per_epoch=1)

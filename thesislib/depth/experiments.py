@@ -266,6 +266,12 @@ def evaluate_weights(path) -> dict:
             "noise_free": {m: evaluate_noise_free(fn, (f,)) for m, fn in methods.items()}}
 
 
+def _write_json_atomic(obj, path: Path) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(obj, indent=1))
+    os.replace(tmp, path)
+
+
 def _row_cfg(base: dict, name: str, kwargs: dict, loss: dict, out: Path) -> dict:
     cfg = copy.deepcopy(base)
     model = {"name": name, **kwargs}
@@ -326,18 +332,28 @@ def run_tables(config, out_json, *, rows: str = "all") -> dict:
     res = json.loads(out_json.read_text()) if out_json.is_file() else {"3.1": {}, "3.2": {}}
     res["budget"] = {k: base.get(k) for k in ("epochs", "batch_size", "patch_size",
                                               "max_steps_per_epoch", "width", "factor",
-                                              "patches_per_map")}
+                                              "patches_per_map", "val_size", "lr", "seed")}
     todo = []
     if rows in ("all", "3.1"):
         todo += [("3.1", lab, n, kw, {"name": "mse"}) for lab, n, kw in TABLE_3_1_ROWS]
     if rows in ("all", "3.2"):
         todo += [("3.2", lab, "MSRCNN", {"n": 5, "up": "d", "residual": True}, loss)
                  for lab, loss in TABLE_3_2_ROWS]
+    done_by_cfg: dict = {}  # identical row configs (3.2's MSE row is 3.1's MSRCNN(5,d,r)) train once
     for table, label, name, kw, loss in todo:
-        if label in res[table]:
-            continue
         slug = "".join(c if c.isalnum() else "_" for c in f"{table}_{label}")
         cfg = _row_cfg(base, name, kw, loss, runs / slug)
+        key = json.dumps({k: v for k, v in cfg.items() if k != "out_dir"}, sort_keys=True,
+                         default=str)
+        if label in res[table]:
+            done_by_cfg.setdefault(key, (table, label))
+            continue
+        if key in done_by_cfg:
+            src = done_by_cfg[key]
+            res[table][label] = {**res[src[0]][src[1]], "same_as": f"Table {src[0]} {src[1]}"}
+            _write_json_atomic(res, out_json)
+            continue
+        done_by_cfg[key] = (table, label)
         t0 = time.time()
         r = train(cfg, progress=False)
         model = load_model(runs / slug / "best.pt")
@@ -345,9 +361,7 @@ def run_tables(config, out_json, *, rows: str = "all") -> dict:
         res[table][label] = {"val": r["best"], "test": test[cfg["factor"]]["mean"],
                              "params": count_parameters(model), "best_epoch": r["best_epoch"],
                              "seconds": round(time.time() - t0, 1)}
-        tmp = out_json.with_name(out_json.name + ".tmp")
-        tmp.write_text(json.dumps(res, indent=1))
-        os.replace(tmp, out_json)
+        _write_json_atomic(res, out_json)
         print(f"{table} {label}: val MAE {r['best']['MAE']:.3f}, test MAE "
               f"{res[table][label]['test']['MAE']:.3f}", flush=True)
     return res

@@ -26,7 +26,8 @@ Config keys (defaults in :data:`DEFAULTS`): ``model`` (``name`` and constructor 
 ``batch_size``, ``epochs``, ``patches_per_map``, ``patch_size``, ``seed``, ``degradations``
 (kernel, noise model and weight of each input degradation), ``val_degradation``,
 ``quantize``, ``val_size``, ``val_metric``, ``threads``,
-``max_steps_per_epoch``, ``scaling``, ``out_dir``.
+``max_steps_per_epoch``, ``scaling``, ``out_dir``, ``init`` (optional: a checkpoint or shipped
+weights file whose weights start the run instead of the orthogonal initialization; fine-tuning).
 
 Thesis: §3.4.1 (Experimental set-up), §3.4.2, Eq. (3.40)–(3.42)
 """
@@ -76,6 +77,7 @@ DEFAULTS: dict = {
     "max_steps_per_epoch": None,
     "scaling": {"offset": 0.0, "scale": 255.0, "train_range": [70.0, 220.0]},
     "out_dir": None,
+    "init": None,
 }
 
 _LOSSES = ("mse", "mae", "huber")
@@ -305,6 +307,20 @@ def _validate(model, valset, scaling: DepthScaling) -> dict:
     return {k: float(np.mean([r[k] for r in rows])) for k in rows[0]}
 
 
+def _load_init(model: torch.nn.Module, cfg: dict) -> None:
+    """Start from the weights of ``cfg["init"]`` (same network spec required)."""
+    path = Path(os.path.expandvars(str(cfg["init"])))
+    if not path.is_file():
+        raise ValueError(f"train: init file {path} does not exist")
+    state = torch.load(path, map_location="cpu", weights_only=False)
+    if not isinstance(state, dict) or "model" not in state or "spec" not in state:
+        raise ValueError(f"train: init file {path} is not a checkpoint with model and spec")
+    if dict(state["spec"]) != _model_spec(cfg):
+        raise ValueError(f"train: init file {path} holds network {state['spec']}, the config "
+                         f"builds {_model_spec(cfg)}")
+    model.load_state_dict(state["model"])
+
+
 def _dist_info():
     ws = int(os.environ.get("WORLD_SIZE", "1"))
     rank = int(os.environ.get("RANK", "0"))
@@ -367,13 +383,15 @@ def train(cfg, *, resume: bool = True, progress: bool = True, stop_after_epoch: 
 
     torch.manual_seed(int(cfg["seed"]))
     model = _build(cfg)
+    if cfg["init"]:
+        _load_init(model, cfg)
     opt = torch.optim.Adam(model.parameters(), lr=float(cfg["lr"]), betas=(0.9, 0.999))
     history: list[dict] = []
     best = {"epoch": 0, "metrics": None}
     start = 0
     ck = out / "last.pt"
-    fingerprint = json.dumps({k: cfg[k] for k in cfg if k not in ("out_dir", "threads",
-                                                                  "epochs")},
+    fingerprint = json.dumps({k: cfg[k] for k in cfg if k not in ("out_dir", "threads", "epochs")
+                              and not (k == "init" and cfg[k] is None)},
                              sort_keys=True, default=str)
     if resume and ck.is_file():
         state = torch.load(ck, map_location="cpu", weights_only=False)
