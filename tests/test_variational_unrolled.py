@@ -244,3 +244,35 @@ def test_bad_forward_input():
     with pytest.raises(ValueError, match="n_iter"):
         layer(f, n_iter=0)
     assert math.isfinite(float(layer(f).sum()))
+
+
+# ------------------------------------------------------------------ trajectory (Table 3.3)
+
+@pytest.mark.parametrize("model", MODELS)
+def test_trajectory_equals_separate_runs(model):
+    """One run of max(K) iterations gives exactly forward(n_iter=k) for every recorded k."""
+    f = torch.rand(2, 7, 6, dtype=torch.float64)
+    w = _weights(model, 2, 7, 6)
+    layer = _layer(model, 5)
+    tr = layer.trajectory(f, w, ks=[4, 1, 6])
+    assert sorted(tr) == [1, 4, 6]
+    for k, u in tr.items():
+        torch.testing.assert_close(u, layer(f, w, n_iter=k), rtol=0, atol=0)
+
+
+def test_trajectory_bad_ks():
+    layer = _layer("tv", 2)
+    f = torch.rand(1, 5, 5)
+    for ks in ([], [0, 3], [2.5], [True], "10"):
+        with pytest.raises(ValueError, match="ks"):
+            layer.trajectory(f, ks=ks)
+
+
+def test_isotropic_norm_gradient_is_finite_at_zero():
+    """The fast sum-of-squares norm keeps a zero (not NaN) gradient where p = 0."""
+    f = torch.zeros(1, 6, 6, dtype=torch.float64, requires_grad=True)
+    for model in ("tv", "huber", "tgv"):
+        u = _layer(model, 3)(f)
+        g, = torch.autograd.grad(u.sum(), f)
+        assert torch.isfinite(g).all()
+        torch.testing.assert_close(u, f)  # a constant image is the minimiser: u = f

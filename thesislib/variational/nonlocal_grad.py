@@ -99,14 +99,19 @@ def _regions(dy: int, dx: int, H: int, W: int):
 def _grad_impl(u: Array, offsets, out: Array | None = None) -> Array:
     H, W = u.shape[-2:]
     lead = tuple(u.shape[:-2])
-    if out is None:
-        out = (u.new_zeros(lead + (len(offsets), H, W)) if B.is_torch(u)
-               else np.zeros(lead + (len(offsets), H, W), dtype=u.dtype))
+    if out is None:  # uninitialised: only the boundary strips are zeroed below
+        out = (u.new_empty(lead + (len(offsets), H, W)) if B.is_torch(u)
+               else np.empty(lead + (len(offsets), H, W), dtype=u.dtype))
     for k, (dy, dx) in enumerate(offsets):
         reg = _regions(dy, dx, H, W)
         if reg is None:
+            out[..., k, :, :] = 0
             continue
         (ys, xs), (yt, xt) = reg
+        out[..., k, :ys.start, :] = 0  # edges whose neighbour lies outside: 0
+        out[..., k, ys.stop:, :] = 0
+        out[..., k, ys, :xs.start] = 0
+        out[..., k, ys, xs.stop:] = 0
         dst = out[..., k, ys, xs]
         if B.is_torch(u):
             B.torch_module(u).sub(u[..., yt, xt], u[..., ys, xs], out=dst)

@@ -194,6 +194,16 @@ class _ClampScaled(torch.autograd.Function):
         return dv, dsigma, None
 
 
+def _norm(p: torch.Tensor, keepdim: bool = False) -> torch.Tensor:
+    """Euclidean norm over the component axis 1, :math:`|p[\\mathbf i]|_2`.
+
+    ``torch.linalg.vector_norm`` over a non-last axis is ~40x slower on the CPU than this sum
+    of squares; the clamp keeps the gradient finite (0) at :math:`p = 0`, as torch's norm.
+    """
+    s = (p * p).sum(dim=1, keepdim=keepdim)
+    return s.clamp_min(1e-300 if s.dtype == torch.float64 else 1e-30).sqrt()
+
+
 def _check_pos(value: Any, name: str) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) \
             or value <= 0:
@@ -348,7 +358,7 @@ class UnrolledPrimalDual(nn.Module):
             g = g.to(f.dtype)
             if self.nonlocal_:
                 return guide_weights(g, self.n, sigma_c=self.sigma_c, sigma_d=self.sigma_d)
-            return torch.exp(-imaging.grad(g, ndim=2).norm(dim=1) / self.sigma_c)
+            return torch.exp(-_norm(imaging.grad(g, ndim=2)) / self.sigma_c)
         if weights is None:
             return None
         if not isinstance(weights, torch.Tensor):
@@ -422,7 +432,7 @@ class UnrolledPrimalDual(nn.Module):
             return -imaging.div(p if wl is None else p * wl, ndim=2)
 
         def ball(p, radius=1.0):  # isotropic projection over the component axis 1
-            return p / torch.clamp(p.norm(dim=1, keepdim=True) / radius, min=1.0)
+            return p / torch.clamp(_norm(p, keepdim=True) / radius, min=1.0)
 
         if self.model in ("tv", "huber"):
             def prox_dual(p, s):
@@ -502,20 +512,63 @@ class UnrolledPrimalDual(nn.Module):
 
         Thesis: §3.3.2, Eq. (3.26), Fig. 3.2
         """
-        f3, chan = self._input(f)
         K = self.n_iter if n_iter is None else n_iter
         if isinstance(K, bool) or not isinstance(K, int) or K < 1:
             raise ValueError(f"UnrolledPrimalDual: n_iter must be an int >= 1, got {K!r}")
+        (u, state), = self._run(f, weights, guide, (K,), return_state).values()
+        return (u, state) if return_state else u
+
+    def _run(self, f, weights, guide, ks, keep_state: bool = False) -> dict:
+        """Iterate to ``max(ks)``; ``{k: (u^(k), state or None)}`` for every ``k`` in ``ks``."""
+        f3, chan = self._input(f)
         ops = self.operators(f3, self._weights(f3, weights, guide))
         x, x_bar, y = ops.x0, ops.x0, ops.y0
         prm = ops.params
-        for _ in range(K):
+        out = {}
+        for i in range(1, max(ks) + 1):
             x, x_bar, y = algorithms.primal_dual_step(
                 x, x_bar, y, K=ops.K, K_adjoint=ops.K_adjoint, prox_dual=ops.prox_dual,
                 prox_primal=ops.prox_primal, tau=prm.tau, sigma=prm.sigma, theta=prm.theta)
-        u = x[:, 0] if self.model == "tgv" else x
-        u = u.unsqueeze(1) if chan else u
-        return (u, (x, x_bar, y)) if return_state else u
+            if i in ks:
+                u = x[:, 0] if self.model == "tgv" else x
+                out[i] = (u.unsqueeze(1) if chan else u, (x, x_bar, y) if keep_state else None)
+        return out
+
+    def trajectory(self, f: torch.Tensor, weights: torch.Tensor | None = None,
+                   guide: torch.Tensor | None = None, *, ks=(10, 20, 30, 100)) -> dict:
+        r"""The iterates :math:`u^{(k)}` for several K in one run (Table 3.3's columns).
+
+        .. math:: \{u^{(k)} = \mathcal P^{(k)}(f_d; W) : k \in \mathcal K\}, \qquad
+                  u^{(k)} = \text{forward}(f_d, n\_iter=k)
+
+        One run of :math:`\max\mathcal K` iterations gives every column, since iteration
+        :math:`k` does not depend on how many follow.
+
+        Parameters
+        ----------
+        f, weights, guide : Tensor
+            As for :meth:`forward`.
+        ks : sequence of int
+            The iteration counts :math:`\mathcal K` (each >= 1).
+
+        Returns
+        -------
+        dict
+            ``{k: u^(k)}``, each of the shape of ``f``.
+
+        Raises
+        ------
+        ValueError
+            If ``ks`` is empty or holds a count < 1; as :meth:`forward`.
+
+        Thesis: §3.4.3, Table 3.3 (K = 10, 20, 30, 100)
+        """
+        given = list(ks) if isinstance(ks, (list, tuple, range, set)) else [ks]
+        ok = all(isinstance(k, int) and not isinstance(k, bool) and k >= 1 for k in given)
+        if not given or not ok:
+            raise ValueError(f"UnrolledPrimalDual.trajectory: ks must be iteration counts "
+                             f">= 1, got {ks!r}")
+        return {k: u for k, (u, _) in self._run(f, weights, guide, set(given)).items()}
 
     def energy(self, u: torch.Tensor, f: torch.Tensor, weights: torch.Tensor | None = None,
                v: torch.Tensor | None = None) -> torch.Tensor:
@@ -548,10 +601,10 @@ class UnrolledPrimalDual(nn.Module):
         if self.model == "tgv":
             v = u3.new_zeros((u3.shape[0], 2) + tuple(u3.shape[1:])) if v is None else v
             ku = ops.K(torch.cat([u3.unsqueeze(1), v], dim=1))
-            reg = (prm.alpha1 * ku[:, :2].norm(dim=1) + prm.alpha0 * ku[:, 2:].norm(dim=1))
+            reg = (prm.alpha1 * _norm(ku[:, :2]) + prm.alpha0 * _norm(ku[:, 2:]))
             return reg.sum(dim=(-2, -1)) + data
         ku = ops.K(u3)
-        t = ku.abs() if self.nonlocal_ else ku.norm(dim=1)
+        t = ku.abs() if self.nonlocal_ else _norm(ku)
         if self.eps > 0:
             e = self.eps
             t = torch.where(t <= e, t * t / (2 * e), t - e / 2)
