@@ -333,6 +333,15 @@ def run_tables(config, out_json, *, rows: str = "all") -> dict:
     res["budget"] = {k: base.get(k) for k in ("epochs", "batch_size", "patch_size",
                                               "max_steps_per_epoch", "width", "factor",
                                               "patches_per_map", "val_size", "lr", "seed")}
+    b = res["budget"]
+    res["scale"] = (f"REDUCED from the thesis: every row {b['epochs']} epochs x "
+                    f"{b['max_steps_per_epoch'] or 'all'} steps of {b['batch_size']} patches of "
+                    f"{b['patch_size']}^2, {b['width'] or 'default'} feature maps, validation on "
+                    f"{b['val_size']}^2 crops (thesis: 64 feature maps, epochs of 93 steps of 32 "
+                    f"patches of 128^2 from 750 maps); test: noisy Middlebury x{b['factor']}, "
+                    f"full size")
+    out_json.parent.mkdir(parents=True, exist_ok=True)
+    _write_json_atomic(res, out_json)
     todo = []
     if rows in ("all", "3.1"):
         todo += [("3.1", lab, n, kw, {"name": "mse"}) for lab, n, kw in TABLE_3_1_ROWS]

@@ -27,6 +27,7 @@ __all__ = ["PRETRAINED", "super_resolve", "load_model", "pretrained", "input_map
 #: Shipped weights: name -> file under ``data/`` (registered in ``data/MANIFEST.md``).
 PRETRAINED: dict[str, str] = {
     "net-x4": "weights/net-x4.pt",
+    "net-x2": "weights/net-x2.pt",
 }
 
 
@@ -238,7 +239,8 @@ def pretrained(name: str = "net-x4", *, root: str | os.PathLike | None = None):
     Parameters
     ----------
     name : str
-        One of :data:`PRETRAINED` (``"net-x4"``: MSRCNN(5, d, r) for ×4, Huber loss).
+        One of :data:`PRETRAINED` (``"net-x4"``, ``"net-x2"``: MSRCNN(5, d, r) for ×4 and
+        ×2, Huber loss; cards in ``data/weights/<name>.md``).
     root : path-like, optional
         Data folder (see :func:`thesislib.data.data_dir`).
 

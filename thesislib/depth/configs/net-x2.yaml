@@ -8,7 +8,7 @@
 # drawn with the weights below (60% bicubic + benchmark noise, 30% nearest without noise, 10%
 # bicubic without noise; net-x4 used 80/10/10 and beat bicubic on noise-free Teddy only
 # narrowly). Model selection: validation MAE on bicubic + noise (Table 3.7's degradation).
-# epochs: 45 (run as 30, then resumed to 45 with this value: the resume is bit-identical).
+# epochs: 30, as net-x4 (the CPU was shared with the Tables 3.1/3.2 run; see the card).
 model:
   name: MSRCNN
   n: 5
@@ -60,7 +60,7 @@ loss:
   eps: 0.0408
 lr: 0.001
 batch_size: 16
-epochs: 45
+epochs: 30
 patches_per_map: 16
 patch_size: 128
 seed: 0
