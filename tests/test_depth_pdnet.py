@@ -3,7 +3,13 @@ import pytest
 import torch
 
 from thesislib.depth.networks import MSRCNN
+import math
+
+import numpy as np
+
+from thesislib.depth import inference, pdnet
 from thesislib.depth.pdnet import STRATEGIES, PDNet, set_training_strategy
+from thesislib.variational.unrolled import UnrolledPrimalDual
 
 
 def _small(**kw):
@@ -11,14 +17,27 @@ def _small(**kw):
     return PDNet(MSRCNN(1, "d", residual=True, factor=2, width=4), n_iter=3, **kw)
 
 
-def test_untrained_weights_uniform_and_estimate_is_the_net():
+def test_untrained_weights_are_one_and_estimate_is_the_net():
+    """Zero weight head: W = exp(0) = 1, so an untrained PD-Net is the Net + PD with W = 1."""
     model = _small()
     x = torch.rand(2, 1, 6, 7)
     fd, w = model.estimate(x)
     torch.testing.assert_close(fd, model.net(x), rtol=0, atol=0)
     assert w.shape == (2, 24, 12, 14)
-    torch.testing.assert_close(w, torch.full_like(w, 1 / 24))
+    torch.testing.assert_close(w, torch.ones_like(w))
     assert model(x).shape == (2, 1, 12, 14)
+    layer = UnrolledPrimalDual("nlhuber", 3, lam=5e-5, eps=0.01, sigma=1 / 16, n=7)
+    torch.testing.assert_close(model(x), layer(model.net(x)), rtol=0, atol=0)
+
+
+def test_weights_lie_in_unit_interval_and_follow_the_head():
+    model = _small()
+    with torch.no_grad():
+        model.weight_head.weight.normal_(0, 1.0)
+    _, w = model.estimate(torch.rand(1, 1, 6, 7))
+    w = w.detach()
+    assert float(w.min()) > 0 and float(w.max()) <= 1
+    assert float(w.std()) > 1e-3
 
 
 def test_large_lambda_reduces_pdnet_to_the_network():
@@ -60,3 +79,114 @@ def test_bad_input():
         PDNet(MSRCNN(1, "d", factor=2, width=4), sigma=1 / 16, tau=1 / 2)
     with pytest.raises(ValueError, match="n_iter"):
         PDNet(MSRCNN(1, "d", factor=2, width=4), n_iter=0)
+
+
+
+# ---------------------------------------------------------------- Table 3.3 settings
+
+@pytest.mark.parametrize("model,n", [("tv", None), ("huber", None), ("tgv", None),
+                                     ("nltv", 3), ("nlhuber", 7)])
+def test_postprocess_layer_steps(model, n):
+    """Every grid setting gives sigma*tau*L^2 = 0.99 and sigma/tau = ratio."""
+    grid = pdnet.postprocess_grid(model)
+    assert len(grid) >= 4 and all(g["lam"] > 0 for g in grid)
+    assert all(("eps" in g) == ("huber" in model) for g in grid)
+    for g in grid[:3]:
+        layer = pdnet.postprocess_layer(model, n, g, n_iter=4)
+        p = layer.params()
+        assert layer.step_condition() == pytest.approx(0.99, rel=1e-9)
+        assert float(p.sigma / p.tau) == pytest.approx(g["ratio"], rel=1e-9)
+        assert float(p.lam) == pytest.approx(g["lam"], rel=1e-12)
+    with pytest.raises(ValueError, match="model"):
+        pdnet.postprocess_grid("tvl1")
+
+
+# ---------------------------------------------------------------- training (Table 3.5)
+
+def _tiny_run(tmp_path, strategy="both", epochs=2, out="run"):
+    """A tiny PD-Net run from a tiny random 'Net' checkpoint on synthetic maps."""
+    from thesislib.depth.networks import MSRCNN
+    rng = np.random.default_rng(0)
+    files = []
+    for i in range(3):
+        yy, xx = np.mgrid[:80, :80]
+        d = 100.0 + 40.0 * (xx > 30 + 10 * i) + 0.2 * yy + rng.normal(0, 0.1, (80, 80))
+        f = tmp_path / f"m{i}.npz"
+        np.savez(f, depth=d, disparity=d, valid=np.ones_like(d, bool))
+        files.append(str(f))
+    ck = tmp_path / "net.pt"
+    if not ck.is_file():
+        torch.manual_seed(0)
+        net = MSRCNN(1, "d", residual=True, factor=2, width=4)
+        torch.save({"model": net.state_dict(), "spec": {"name": "MSRCNN", "n": 1, "up": "d",
+                    "residual": True, "width": 4, "factor": 2},
+                    "scaling": {"offset": 145.0, "scale": 25.0, "train_range": [70.0, 220.0]}},
+                   ck)
+    base = {"model": {"name": "MSRCNN", "n": 1, "up": "d", "residual": True, "width": 4},
+            "factor": 2, "train": files[:2], "val": files[2:], "loss": {"name": "huber",
+                                                                        "eps": 0.04},
+            "degradations": [{"method": "bicubic", "noise": None, "weight": 1.0}],
+            "val_degradation": {"method": "bicubic", "noise": None},
+            "scaling": {"offset": 145.0, "scale": 25.0, "train_range": [70.0, 220.0]},
+            "out_dir": str(tmp_path / "unused")}
+    cfg = {"base": base, "init": str(ck), "strategy": strategy, "n_iter": 2, "batch_size": 2,
+           "epochs": epochs, "patches_per_map": 2, "patch_size": 32, "val_size": 64,
+           "out_dir": str(tmp_path / out),
+           "variational": {"lam": 50.0, "eps": 0.01, "ratio": 10.0}}
+    return cfg
+
+
+def test_training_resumes_to_the_same_weights(tmp_path):
+    cfg = _tiny_run(tmp_path, out="a")
+    full = pdnet.train_pdnet(cfg, progress=False)
+    cfg_b = _tiny_run(tmp_path, out="b")
+    pdnet.train_pdnet(cfg_b, progress=False, stop_after_epoch=1)
+    again = pdnet.train_pdnet(cfg_b, progress=False)
+    assert [r["epoch"] for r in again["history"]] == [0, 1, 2]
+    a = torch.load(tmp_path / "a" / "last.pt", weights_only=False)["model"]
+    b = torch.load(tmp_path / "b" / "last.pt", weights_only=False)["model"]
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+    # epoch 0 is the untrained PD-Net; the best checkpoint is the lowest validation MAE
+    h = full["history"]
+    assert h[0]["steps"] == 0 and full["best"]["MAE"] == min(r["val_MAE"] for r in h)
+    with pytest.raises(ValueError, match="another config"):
+        pdnet.train_pdnet({**cfg, "lr_net": 5e-4}, progress=False)
+
+
+def test_strategy_var_keeps_the_network(tmp_path):
+    cfg = _tiny_run(tmp_path, strategy="var", epochs=1, out="v")
+    pdnet.train_pdnet(cfg, progress=False)
+    init = torch.load(tmp_path / "net.pt", weights_only=False)["model"]
+    last = torch.load(tmp_path / "v" / "last.pt", weights_only=False)["model"]
+    assert all(torch.equal(last["net." + k], v) for k, v in init.items())
+    assert not torch.equal(last["variational.log_lam"],
+                           torch.tensor(math.log(50.0), dtype=torch.float64))
+
+
+def test_checkpoint_through_the_inference_api(tmp_path):
+    """load_model/super_resolve take a PD-Net checkpoint; any size; a guide is refused."""
+    cfg = _tiny_run(tmp_path, epochs=1, out="c")
+    pdnet.train_pdnet(cfg, progress=False)
+    model = inference.load_model(tmp_path / "c" / "best.pt")
+    assert isinstance(model, PDNet) and model.factor == 2 and not model.training
+    lr = np.random.default_rng(1).uniform(90, 160, (23, 31))
+    y = inference.super_resolve(model, lr, 2)
+    assert y.shape == (46, 62) and np.isfinite(y).all()
+    # metres in, metres out: the value-range mapping is the Net's
+    ym = inference.super_resolve(model, lr / 100.0, 2)
+    assert ym.shape == (46, 62) and 0.5 < np.median(ym) < 2.0
+    with pytest.raises(ValueError, match="guid"):
+        inference.super_resolve(model, lr, 2, guide=np.zeros((46, 62)))
+    with pytest.raises(ValueError, match="guid"):
+        inference.super_resolve(MSRCNN(1, "d", factor=2, width=4), lr, 2, guide=np.zeros((46, 62)))
+    with pytest.raises(ValueError, match="PD-Net"):
+        pdnet.load_pdnet(tmp_path / "net.pt")
+
+
+def test_bad_train_config(tmp_path):
+    cfg = _tiny_run(tmp_path)
+    for bad, match in ((("strategy", "all"), "strategy"), (("n_iter", 0), "n_iter"),
+                       (("lr_var", 0.0), "lr_var"), (("epoch", 3), "unknown"),
+                       (("out_dir", None), "out_dir")):
+        with pytest.raises(ValueError, match=match):
+            pdnet.load_train_config({**cfg, bad[0]: bad[1]})

@@ -28,6 +28,7 @@ __all__ = ["PRETRAINED", "super_resolve", "load_model", "pretrained", "input_map
 PRETRAINED: dict[str, str] = {
     "net-x4": "weights/net-x4.pt",
     "net-x2": "weights/net-x2.pt",
+    "pdnet-x4": "weights/pdnet-x4.pt",
 }
 
 
@@ -91,7 +92,7 @@ def input_mapping(lr: np.ndarray, scaling: DepthScaling, value_range: Any = "aut
     return a, lo - a * q_lo
 
 
-def super_resolve(model, lr, factor: int, *, value_range: Any = "auto",
+def super_resolve(model, lr, factor: int, guide=None, *, value_range: Any = "auto",
                   pad: int | None = None, ensemble: bool = False) -> np.ndarray:
     """Super-resolve a depth map of any size with a trained network.
 
@@ -113,6 +114,9 @@ def super_resolve(model, lr, factor: int, *, value_range: Any = "auto",
         Low-resolution map :math:`s`, finite, in any units.
     factor : {2, 4, 8, 16}
         Up-sampling factor; must be the network's.
+    guide : array_like, shape (factor h, factor w), optional
+        High-resolution guidance image, for models that take one (``model.takes_guide``);
+        the networks and PD-Net of :mod:`thesislib.depth` take none and raise if given one.
     value_range : None, "auto" or (float, float)
         See :func:`input_mapping`.
     pad : int, optional
@@ -130,9 +134,12 @@ def super_resolve(model, lr, factor: int, *, value_range: Any = "auto",
     ------
     ValueError
         If ``lr`` is not 2-D, has non-finite values or is smaller than the network's
-        receptive field; if ``factor`` is not 2, 4, 8, 16 or not the network's factor.
+        receptive field; if ``factor`` is not 2, 4, 8, 16 or not the network's factor; if a
+        ``guide`` is given to a model that takes none.
     TypeError
         If ``model`` is not a Module or a name.
+    NotImplementedError
+        If a ``guide`` is given to a guided model (none is shipped yet).
 
     Thesis: §3.4.1, §3.4.5 (Tables 3.6, 3.7)
     """
@@ -145,6 +152,11 @@ def super_resolve(model, lr, factor: int, *, value_range: Any = "auto",
     if not isinstance(model, torch.nn.Module):
         raise TypeError(f"super_resolve: model must be a torch.nn.Module or a pretrained name, "
                         f"got {type(model).__name__}")
+    if guide is not None and not getattr(model, "takes_guide", False):
+        raise ValueError(f"super_resolve: {type(model).__name__} takes no guidance image "
+                         f"(guide=...); give guide=None or a guided model")
+    if guide is not None:  # no guided model is shipped yet; never ignore a guide silently
+        raise NotImplementedError("super_resolve: guided models are not implemented yet")
     factor = _check_factor(factor, "super_resolve")
     net_factor = getattr(model, "factor", factor)
     if net_factor != factor:
@@ -156,7 +168,7 @@ def super_resolve(model, lr, factor: int, *, value_range: Any = "auto",
     if not np.all(np.isfinite(s)):
         raise ValueError(f"super_resolve: lr must be finite, got {int((~np.isfinite(s)).sum())} "
                          f"non-finite value(s)")
-    rf = receptive_field(model)
+    rf = receptive_field(getattr(model, "net", model))  # PD-Net: its network's field
     if min(s.shape) < rf:
         raise ValueError(f"super_resolve: lr of shape {s.shape} is smaller than the network's "
                          f"receptive field ({rf} x {rf} input pixels); give at least {rf} "
@@ -221,6 +233,9 @@ def load_model(path: str | os.PathLike):
     if not isinstance(state, dict) or not {"model", "spec", "scaling"} <= set(state):
         raise ValueError(f"load_model: {p} lacks model/spec/scaling; not a checkpoint of "
                          f"thesislib.depth.train")
+    if state["spec"].get("name") == "PDNet":  # a network + unrolled NLHuber_7 (§3.4.4)
+        from .pdnet import load_pdnet
+        return load_pdnet(p)
     spec = dict(state["spec"])
     name, factor = spec.pop("name"), spec.pop("factor")
     model = build_network(name, factor, **spec)
@@ -240,7 +255,8 @@ def pretrained(name: str = "net-x4", *, root: str | os.PathLike | None = None):
     ----------
     name : str
         One of :data:`PRETRAINED` (``"net-x4"``, ``"net-x2"``: MSRCNN(5, d, r) for ×4 and
-        ×2, Huber loss; cards in ``data/weights/<name>.md``).
+        ×2, Huber loss; ``"pdnet-x4"``: PD-Net, the ×4 Net + NLHuber_7-L2 trained end to end,
+        :mod:`thesislib.depth.pdnet`; cards in ``data/weights/<name>.md``).
     root : path-like, optional
         Data folder (see :func:`thesislib.data.data_dir`).
 
