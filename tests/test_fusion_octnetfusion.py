@@ -1,0 +1,275 @@
+"""OctNetFusion (thesislib.fusion.octnetfusion): gradients through the whole coarse-to-fine pipeline,
+the structure module against the numpy reference, teacher forcing, per-level outputs, bad input."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from torch.autograd import gradcheck
+from torch.func import functional_call
+
+from thesislib.fusion import octnetfusion as onf
+from thesislib.octree import fast
+from thesislib.octree import reference as ref
+
+
+def sphere_tsdf(r: int, radius: float = 0.3, centre=(0.5, 0.5, 0.5), n: int = 1, dtype=torch.float32):
+    """Exact sphere TSDF on the [0,1]^3 grid of r^3 voxels, divided by a 4-voxel truncation, (N, 1, r, r, r)."""
+    g = (torch.arange(r, dtype=torch.float64) + 0.5) / r
+    z, y, x = torch.meshgrid(g, g, g, indexing="ij")
+    d = torch.sqrt((x - centre[0]) ** 2 + (y - centre[1]) ** 2 + (z - centre[2]) ** 2) - radius
+    return (d / (4.0 / r)).clamp(-1, 1)[None, None].repeat(n, 1, 1, 1, 1).to(dtype)
+
+
+def box_tsdf(r: int, half=(0.2, 0.25, 0.15), n: int = 1, dtype=torch.float32):
+    """Exact TSDF of an axis-aligned box centred in [0,1]^3 (signed distance of a box), truncated, (N, 1, r, r, r)."""
+    g = (torch.arange(r, dtype=torch.float64) + 0.5) / r - 0.5
+    z, y, x = torch.meshgrid(g, g, g, indexing="ij")
+    q = torch.stack([x.abs() - half[0], y.abs() - half[1], z.abs() - half[2]])
+    d = q.clamp(min=0).norm(dim=0) + q.max(0).values.clamp(max=0)
+    return (d / (4.0 / r)).clamp(-1, 1)[None, None].repeat(n, 1, 1, 1, 1).to(dtype)
+
+
+def pyramid(fn, resolutions, **kw):
+    return [fn(r, **kw) for r in resolutions]
+
+
+def ref_chain(targets, tau=onf.TAU, kind="tsdf", threshold=0.0):
+    """The teacher-forced structures computed on the numpy reference path only."""
+    t0 = targets[0].numpy().astype(np.float64)
+    n, r = t0.shape[0], t0.shape[2]
+    s = ref.structure_from_finest_mask(np.ones((n, r, r, r), bool))
+    out = [s]
+    for t in targets[:-1]:
+        o = ref.ten2oc(t.numpy().astype(np.float64), out[-1], "avg")
+        out.append(ref.split_surface(ref.grid_unpool(o), tau, kind, threshold))
+    return out
+
+
+# ----------------------------------------------------------------------------- gradients
+def test_gradcheck_whole_pipeline_float64():
+    """d(outputs of both levels)/d(level-0 input, level-1 input, weights of both levels), dense + octree."""
+    torch.manual_seed(0)
+    res = (8, 16)
+    m = onf.OctNetFusion(res, in_channels=1, width=2, depth=1).double()
+    with torch.no_grad():       # He init zeroes the biases: a dead region then sits exactly on a ReLU kink
+        for k, v in m.named_parameters():
+            if k.endswith("bias"):
+                v.uniform_(-0.5, 0.5)
+    ts = pyramid(sphere_tsdf, res, dtype=torch.float64)
+    base = [t + 0.3 * torch.randn_like(t) for t in ts]
+    idx0 = torch.randperm(8 ** 3)[:5]
+    idx1 = torch.randperm(16 ** 3)[:5]
+    proj = [torch.randn(3, r ** 3, dtype=torch.float64) for r in res]
+    names = ["levels.0.stem.conv.bias", "levels.1.body.enc.0.conv.bias", "levels.1.head.bias"]
+    params = {k: v.detach().clone() for k, v in m.named_parameters()}
+
+    def f(v0, v1, *ws):
+        x0 = base[0].reshape(-1).index_add(0, idx0, v0).reshape(base[0].shape)
+        x1 = base[1].reshape(-1).index_add(0, idx1, v1).reshape(base[1].shape)
+        p = dict(params)
+        p.update(zip(names, ws))
+        out = functional_call(m, p, ([x0, x1], ts), dict(teacher_forcing=True))
+        return torch.cat([proj[l] @ out.levels[l].dense.reshape(-1) for l in range(2)])
+
+    args = [torch.zeros(5, dtype=torch.float64, requires_grad=True) for _ in range(2)]
+    args += [params[k].clone().requires_grad_() for k in names]
+    assert gradcheck(f, tuple(args), eps=1e-6, atol=1e-5)
+
+
+def test_loss_gradient_reaches_every_parameter_of_the_run_levels():
+    torch.manual_seed(1)
+    res = (16, 32)
+    m = onf.OctNetFusion(res, in_channels=2, width=2)
+    ts = pyramid(box_tsdf, res, n=2)
+    xs = [torch.cat([t, t.abs()], 1) + 0.1 * torch.randn(2, 2, *t.shape[2:]) for t in ts]
+    out = m(xs, ts, teacher_forcing=True)
+    m.loss(out, ts).backward()
+    for k, p in m.named_parameters():
+        assert p.grad is not None and torch.isfinite(p.grad).all() and p.grad.abs().sum() > 0, k
+    # a one-level (stage 1) run touches level 0 only
+    m.zero_grad(set_to_none=True)
+    out = m(xs, ts, teacher_forcing=True, n_levels=1)
+    assert len(out.levels) == 1
+    m.loss(out, ts).backward()
+    assert all(p.grad is None for k, p in m.named_parameters() if k.startswith("levels.1."))
+
+
+def test_l1_loss_is_the_mean_absolute_error_per_level_summed():
+    torch.manual_seed(2)
+    res = (16, 32)
+    m = onf.OctNetFusion(res, width=2)
+    ts = pyramid(sphere_tsdf, res)
+    out = m.predict([t + 0.2 for t in ts])
+    want = sum(float((out.levels[l].dense - ts[l]).abs().mean()) for l in range(2))
+    assert float(m.loss(out, ts)) == pytest.approx(want, rel=1e-6)
+    assert float(m.loss(out, ts, levels=[1])) == pytest.approx(float((out.levels[1].dense - ts[1]).abs().mean()),
+                                                                  rel=1e-6)
+
+
+def test_occupancy_variant_bce_and_split_on_probabilities():
+    torch.manual_seed(3)
+    res = (16, 32)
+    m = onf.OctNetFusion(res, width=2, output="occupancy", tau=1.0)
+    occ = [(t < 0).float() for t in pyramid(sphere_tsdf, res)]
+    out = m(occ, occ, teacher_forcing=True)
+    loss = m.loss(out, occ)
+    want = sum(float(torch.nn.functional.binary_cross_entropy(torch.sigmoid(out.levels[l].dense), occ[l]))
+               for l in range(2))
+    assert float(loss) == pytest.approx(want, rel=1e-5)
+    loss.backward()
+    chain = ref_chain(occ, 1.0, "occupancy", 0.5)
+    assert np.array_equal(out.levels[1].octree.trees.numpy(), chain[1].trees)
+
+
+# ----------------------------------------------------------------------------- structure module
+def test_teacher_forcing_uses_exactly_the_ground_truth_structure():
+    torch.manual_seed(4)
+    res = (16, 32, 64)
+    m = onf.OctNetFusion(res, width=2)
+    ts = pyramid(box_tsdf, res, n=2)
+    chain = ref_chain(ts)
+    for seed in (0, 1):
+        torch.manual_seed(seed)
+        xs = [torch.randn_like(t) for t in ts]          # any input: the structure is the GT's
+        out = m(xs, ts, teacher_forcing=True)
+        for l in range(3):
+            assert out.levels[l].octree.grid == tuple(int(g) for g in chain[l].grid)
+            assert np.array_equal(out.levels[l].octree.trees.numpy(), chain[l].trees), l
+            assert out.levels[l].teacher_forced == (l > 0)
+    # the GT structure keeps the whole non-truncated band near the surface at the finest level
+    for l in (1, 2):
+        sizes = ref.leaf_sizes(chain[l])[ref.leaf_index_map(chain[l])]
+        near = ts[l][:, 0].numpy() ** 2 < 0.25 ** 2                 # within 1 voxel of the surface
+        assert near.any() and (sizes[near] == 1).all()
+        assert ref.leaf_sizes(chain[l]).max() > 1                   # and is not dense elsewhere
+
+
+def test_test_time_structure_is_split_surface_of_the_prediction_fast_equals_reference():
+    torch.manual_seed(5)
+    res = (16, 32, 64)
+    m = onf.OctNetFusion(res, width=2, depth=2)
+    ts = pyramid(sphere_tsdf, res)
+    xs = [t + 0.1 * torch.randn_like(t) for t in ts]
+    opt = torch.optim.Adam(m.parameters(), lr=1e-2)
+    for _ in range(4):                      # a few steps: the prediction gets a surface
+        opt.zero_grad()
+        out = m(xs, ts, teacher_forcing=True, n_levels=2)
+        m.loss(out, ts).backward()
+        opt.step()
+    out = m.predict(xs)
+    assert not out.levels[1].teacher_forced
+    n_split = 0
+    for l in (1, 2):
+        prev = out.levels[l - 1].octree
+        r_prev = fast.to_reference(prev)
+        want = ref.split_surface(ref.grid_unpool(r_prev.with_data(r_prev.data.astype(np.float32))), m.tau, "tsdf")
+        got = out.levels[l].octree
+        assert np.array_equal(got.trees.numpy(), want.trees), l
+        pred = out.levels[l - 1].dense
+        assert (pred < 0).any() and (pred >= 0).any()           # a real surface was split
+        n_split += int((fast.leaf_sizes(got) == 1).sum())
+        # and the fast split_surface agrees with the reference on this very prediction
+        up = fast.grid_unpool(prev.with_data(prev.data.detach().float().contiguous()))
+        assert np.array_equal(fast.split_surface(up, m.tau, "tsdf").trees.numpy(),
+                              ref.split_surface(fast.to_reference(up), m.tau, "tsdf").trees)
+    assert n_split > 0
+
+
+@pytest.mark.parametrize("tau", [0.0, 1.5, 4.0])
+def test_next_structure_matches_the_reference_on_noisy_tsdfs(tau):
+    rng = torch.Generator().manual_seed(6)
+    t = box_tsdf(32, n=2) + 0.3 * torch.randn(2, 1, 32, 32, 32, generator=rng)
+    s = onf.full_structure(2, 32)
+    got = onf.next_structure(t, s, tau)
+    want = ref.split_surface(ref.grid_unpool(ref.ten2oc(t.numpy(), fast.to_reference(s), "avg")), tau, "tsdf")
+    assert got.grid == (2, 8, 8, 8)
+    assert np.array_equal(got.trees.numpy(), want.trees)
+    # a refinement: no cell of S_{l+1} is coarser than its unpooled cell of S_l (all size-2 here)
+    assert int(fast.leaf_sizes(got).max()) <= 2
+
+
+def test_per_level_outputs_have_the_right_structure():
+    torch.manual_seed(7)
+    res = (16, 32, 64)
+    m = onf.OctNetFusion(res, width=2)
+    ts = pyramid(sphere_tsdf, res, n=2, radius=0.25)
+    out = m(ts, ts, teacher_forcing=True)
+    assert [lv.resolution for lv in out.levels] == list(res)
+    for l, lv in enumerate(out.levels):
+        r = res[l]
+        assert lv.octree.grid == (2, r // 8, r // 8, r // 8)
+        assert tuple(lv.dense.shape) == (2, 1, r, r, r)
+        assert lv.octree.channels == 1
+        assert torch.equal(fast.to_dense(lv.octree.with_data(lv.octree.data.detach())), lv.dense.detach())
+        lv.octree.validate()
+    st = [onf.structure_stats(lv.octree) for lv in out.levels]
+    assert st[0]["ratio"] == 1.0 and st[0]["cells"][1] == 2 * 16 ** 3      # level 0 fully split
+    assert st[2]["ratio"] < st[1]["ratio"] < 1.0                            # sparser with resolution
+    # S_l refines unpool(S_{l-1}): every voxel's cell is at most twice its cell one level up
+    for l in (1, 2):
+        a = ref.leaf_sizes(fast.to_reference(out.levels[l - 1].octree))[
+            ref.leaf_index_map(fast.to_reference(out.levels[l - 1].octree))]
+        b = ref.leaf_sizes(fast.to_reference(out.levels[l].octree))[
+            ref.leaf_index_map(fast.to_reference(out.levels[l].octree))]
+        up = a.repeat(2, 1).repeat(2, 2).repeat(2, 3)
+        assert (b <= np.minimum(2 * up, 8)).all()
+    assert out.final is out.levels[-1]
+
+
+def test_init_level_from_previous_copies_the_weights():
+    torch.manual_seed(8)
+    m = onf.OctNetFusion((16, 32, 64), in_channels=3, width=2)
+    m.init_level_from_previous(1)
+    a, b = m.levels[0].state_dict(), m.levels[1].state_dict()
+    for k in a:
+        if k == "stem.conv.weight":
+            assert torch.equal(b[k][:, :3], a[k]) and b[k].shape[1] == 3 + 2
+        else:
+            assert torch.equal(a[k], b[k]), k
+    m.init_level_from_previous(2)
+    assert all(torch.equal(v, m.levels[2].state_dict()[k]) for k, v in m.levels[1].state_dict().items())
+    # the dense level and the octree level with equal weights compute the same function on a dense grid
+    twin = onf.FusionLevel(5, 2, octree=False, depth=2)
+    twin.load_state_dict(m.levels[1].state_dict())
+    x = torch.randn(1, 5, 32, 32, 32)
+    s = onf.full_structure(1, 32)
+    _, r_oct = m.levels[1](fast.ten2oc(x, s))
+    _, r_dense = twin(x)
+    assert torch.allclose(fast.to_dense(r_oct.with_data(r_oct.data.detach())), r_dense.detach(), atol=1e-4)
+
+
+# ----------------------------------------------------------------------------- bad input
+def test_bad_input_errors_name_the_argument():
+    m = onf.OctNetFusion((16, 32), width=2)
+    ts = pyramid(sphere_tsdf, (16, 32))
+    with pytest.raises(ValueError, match="inputs needs one tensor per level"):
+        m([ts[0]])
+    with pytest.raises(ValueError, match=r"inputs\[1\] has resolution 16, expected 32"):
+        m([ts[0], ts[0]])
+    with pytest.raises(ValueError, match=r"inputs\[0\] needs 1 channels, got 2"):
+        m([ts[0].repeat(1, 2, 1, 1, 1), ts[1]])
+    with pytest.raises(ValueError, match=r"inputs\[1\] has batch size 2, expected 1"):
+        m([ts[0], ts[1].repeat(2, 1, 1, 1, 1)])
+    bad = ts[1].clone()
+    bad[0, 0, 3, 3, 3] = float("nan")
+    with pytest.raises(ValueError, match=r"inputs\[1\] contains NaN or inf"):
+        m([ts[0], bad])
+    with pytest.raises(ValueError, match="teacher_forcing needs the targets"):
+        m(ts, None, teacher_forcing=True)
+    with pytest.raises(TypeError, match=r"inputs\[0\] must be a torch.Tensor"):
+        m([ts[0].numpy(), ts[1]])
+    with pytest.raises(ValueError, match="n_levels must be <= 2"):
+        m(ts, n_levels=3)
+    with pytest.raises(ValueError, match="twice the previous"):
+        onf.OctNetFusion((16, 64))
+    with pytest.raises(ValueError, match="not divisible by 2\\^depth"):
+        onf.OctNetFusion((8, 16), depth=2)
+    with pytest.raises(ValueError, match="output must be one of"):
+        onf.OctNetFusion((16, 32), output="sdf")
+    with pytest.raises(ValueError, match="tau must be >= 0"):
+        onf.next_structure(ts[0], onf.full_structure(1, 16), -1.0)
+    with pytest.raises(ValueError, match="values has resolution 32, expected 16"):
+        onf.next_structure(ts[1], onf.full_structure(1, 16))
+    with pytest.raises(ValueError, match="multiple of 8"):
+        onf.full_structure(1, 12)

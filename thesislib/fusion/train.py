@@ -1,0 +1,669 @@
+"""Stage-wise training of OctNetFusion, coarse to fine (§4.4.4.4): data, loop, checkpoints, CLI.
+
+``python -m thesislib.fusion.train --levels 16 32 --encoding tsdf --epochs 10 6 --out data/fusion/octnetfusion-32.pt``
+trains :class:`thesislib.fusion.octnetfusion.OctNetFusion` stage by stage: stage k (k = 1..L)
+runs levels 0..k-1 and minimises the sum of their losses (ℓ1 on the TSDF, Eq. §4.4.4.3) with
+Adam and weight decay 10⁻⁴; before stage k >= 2 level k-1 is initialised with the weights of
+level k-2 (§4.4.4.4), level 0 with He's scheme. Structures come from the ground truth during
+training (teacher forcing) and from the prediction at test time.
+
+* **Data.** The fusion dataset of :mod:`thesislib.fusion.dataset` (targets and encodings at
+  32³/64³, TSDF in metres) or, with ``--data analytic``, random spheres and boxes with their
+  exact TSDF and a noisy, partially observed TSDF as input. The network sees TSDFs divided by
+  the truncation of their level (values in [-1, 1], :func:`normalize_encoding`); a level below
+  the dataset's coarsest resolution gets 2³ average pools of the next finer one.
+* **Checkpoints** (model, optimiser, stage, epoch, position in the epoch, history, elapsed
+  time) are written atomically every ``--ckpt-every`` steps and at every epoch end to
+  ``--ckpt-dir`` (default ``$THESISLIB_CACHE/fusion-runs``); rerunning the same command resumes
+  (the batch order of (stage, epoch) is a permutation seeded by (seed, stage, epoch)).
+* The final weights (state dict, config, history, wall time) go to ``--out``.
+
+Thesis: §4.4.4.4 (Experimental Set-Up: batch 4, Adam 10⁻⁴, ℓ1 + weight decay 10⁻⁴, 50/25/25 epochs
+stage-wise, He initialisation of the first stage, later stages from the previous one)
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from thesislib.fusion import octnetfusion as onf
+from thesislib.octree import fast
+from thesislib.octree import train as _octree_train
+from thesislib.octree.train import _torch_bytes, atomic_write_bytes, batch_order
+
+from thesislib.fusion.encodings import CHANNELS, ENCODINGS
+
+
+# ----------------------------------------------------------------------------- data
+def normalize_encoding(x: torch.Tensor, encoding: str, truncation: float) -> torch.Tensor:
+    """An input encoding in network units: distances divided by the truncation τ.
+
+    .. math:: \\mathrm{tsdf} / \\tau \\in [-1, 1], \\quad (\\mathrm{tdf}/\\tau, o), \\quad o, \\quad
+              h / \\max(1, \\textstyle\\sum_b h_b)
+
+    (the histogram's votes are divided by the number of votes of the voxel, so it is a
+    distribution over the 10 bins where observed).
+
+    Parameters
+    ----------
+    x : Tensor, shape (C, R, R, R)
+        The encoding in the dataset's units (metres).
+    encoding : {"occ", "tdf_occ", "tsdf", "hist"}
+    truncation : float
+        τ in metres (:func:`thesislib.fusion.grid.truncation`).
+
+    Returns
+    -------
+    Tensor float32, shape (C, R, R, R)
+
+    Raises
+    ------
+    ValueError
+        On an unknown encoding or a channel count that does not match it.
+
+    Thesis: §4.4.4.2, Eq. (4.19)-(4.20); original code: inputs and targets multiplied by 1/τ
+    """
+    if encoding not in ENCODINGS:
+        raise ValueError(f"normalize_encoding: encoding must be one of {ENCODINGS}, got {encoding!r}")
+    x = torch.as_tensor(x, dtype=torch.float32)
+    if x.dim() != 4 or x.shape[0] != CHANNELS[encoding]:
+        raise ValueError(f"normalize_encoding: x needs shape ({CHANNELS[encoding]}, R, R, R) for {encoding!r}, "
+                         f"got {tuple(x.shape)}")
+    if encoding == "tsdf":
+        return (x / truncation).clamp(-1, 1)
+    if encoding == "tdf_occ":
+        return torch.cat([(x[:1] / truncation).clamp(0, 1), x[1:]])
+    if encoding == "hist":
+        return x / x.sum(0, keepdim=True).clamp(min=1.0)
+    return x
+
+
+def _pyramid(finest: dict[int, torch.Tensor], resolutions: Sequence[int]) -> list[torch.Tensor]:
+    """Tensors (C, r, r, r) at every resolution: stored ones, or 2³ average pools of the next finer."""
+    out = {}
+    for r in sorted(resolutions, reverse=True):
+        if r in finest:
+            out[r] = finest[r]
+        elif 2 * r in out:
+            out[r] = F.avg_pool3d(out[2 * r][None], 2)[0]
+        elif 2 * r in finest:
+            out[r] = F.avg_pool3d(finest[2 * r][None], 2)[0]
+        else:
+            raise ValueError(f"resolution {r}: neither it nor {2 * r} is in the sample (has {sorted(finest)})")
+    return [out[r] for r in resolutions]
+
+
+def dataset_samples(split: str, resolutions: Sequence[int], encoding: str = "tsdf",
+                    classes: Sequence[str] | None = None, root=None, limit: int | None = None) -> list[dict]:
+    """The fusion dataset's samples as per-level dense network inputs and targets.
+
+    Level r's target is :math:`T_r / \\tau_r` (the ground-truth TSDF in units of its truncation),
+    its input the normalised encoding (:func:`normalize_encoding`); a level coarser than the
+    stored ones is the 2³ average pool of the next finer level (in its units).
+
+    .. math:: (X_l, T_l)_{l = 0..L-1}, \\qquad T_l = \\mathrm{tsdf}_{r_l} / \\tau_{r_l}
+
+    Parameters
+    ----------
+    split : str
+        ``"train"`` or ``"test"``.
+    resolutions : sequence of int
+        The network's levels.
+    encoding : {"occ", "tdf_occ", "tsdf", "hist"}
+    classes : sequence of str, optional
+    root : path-like, optional
+        Dataset root (default: the dataset module's).
+    limit : int, optional
+        At most this many samples.
+
+    Returns
+    -------
+    list of dict
+        ``{"name", "inputs": [Tensor (C, r, r, r)], "targets": [Tensor (1, r, r, r)], "tsdf_m": Tensor (R, R, R)}``
+        (``tsdf_m``: the finest ground truth in metres).
+
+    Raises
+    ------
+    ValueError
+        If no file exists for the split.
+
+    Thesis: §4.4.4.4 (ModelNet training and test shapes), Table 4.2 (encodings)
+    """
+    from thesislib.fusion import dataset as _ds
+    from thesislib.fusion import grid as _grid
+
+    files = _ds.list_samples(root, split, classes)
+    if not files:
+        raise ValueError(f"dataset_samples: no dataset files for split {split!r} (classes {classes})")
+    out = []
+    for p in files[:limit]:
+        s = _ds.load_sample(p)
+        tg = {int(r): fast.to_dense(o)[0] / _grid.truncation(int(r)) for r, o in s["target"].items()}
+        xs = {int(r): normalize_encoding(fast.to_dense(e[encoding])[0], encoding, _grid.truncation(int(r)))
+              for r, e in s["inputs"].items()}
+        rmax = max(resolutions)
+        out.append(dict(name=Path(p).stem, cls=Path(p).parent.name, inputs=_pyramid(xs, resolutions),
+                        targets=[t.clamp(-1, 1) for t in _pyramid(tg, resolutions)],
+                        tsdf_m=fast.to_dense(s["target"][rmax])[0, 0].double()))
+    return out
+
+
+def analytic_samples(n: int, resolutions: Sequence[int], seed: int = 0, sigma: float = 0.3) -> list[dict]:
+    """Random spheres and boxes: exact TSDF targets, noisy partially observed TSDF inputs.
+
+    A shape (a sphere or an axis-aligned box, random centre and size in the unit cube) has the
+    exact signed distance :math:`\\phi`; the target is :math:`\\mathrm{clip}(\\phi / \\tau, -1, 1)`
+    with τ = 4 voxels of the level. The input imitates the fusion of few noisy views: Gaussian
+    noise of standard deviation σ (in units of τ), and a random half-space behind the shape
+    (seen from a random direction) unobserved, i.e. set to -1 (occupied) as VolFus does.
+
+    .. math:: X = \\mathrm{clip}\\bigl(T + \\sigma \\varepsilon, -1, 1\\bigr) \\text{ observed}, \\quad X = -1 \\text{ else}
+
+    Parameters
+    ----------
+    n : int
+        Number of samples.
+    resolutions : sequence of int
+    seed : int
+    sigma : float
+        Noise in units of the truncation.
+
+    Returns
+    -------
+    list of dict
+        As :func:`dataset_samples` (1 input channel, a TSDF; ``tsdf_m`` in units of τ).
+
+    Thesis: §4.4.4.4 (noisy partial inputs, complete ground truth), on analytic shapes
+    """
+    g = torch.Generator().manual_seed(int(seed))
+    out = []
+    for i in range(int(n)):
+        kind = "sphere" if i % 2 == 0 else "box"
+        c = 0.35 + 0.3 * torch.rand(3, generator=g, dtype=torch.float64)
+        size = 0.12 + 0.15 * torch.rand(3, generator=g, dtype=torch.float64)
+        u = torch.randn(3, generator=g, dtype=torch.float64)
+        u = u / u.norm()
+        noise_seed = int(torch.randint(0, 2 ** 31 - 1, (1,), generator=g))
+        xs, ts = [], []
+        for r in resolutions:
+            gr = (torch.arange(r, dtype=torch.float64) + 0.5) / r
+            z, y, x = torch.meshgrid(gr, gr, gr, indexing="ij")
+            p = torch.stack([x, y, z]) - c[:, None, None, None]
+            if kind == "sphere":
+                phi = p.norm(dim=0) - size[0]
+            else:
+                q = p.abs() - size[:, None, None, None]
+                phi = q.clamp(min=0).norm(dim=0) + q.max(0).values.clamp(max=0)
+            t = (phi / (4.0 / r)).clamp(-1, 1)
+            behind = (p * u[:, None, None, None]).sum(0) > 0.5 * size.min()
+            gn = torch.Generator().manual_seed(noise_seed + r)
+            xin = (t + sigma * torch.randn(t.shape, generator=gn, dtype=torch.float64)).clamp(-1, 1)
+            xin = torch.where(behind & (t < 1), torch.full_like(xin, -1.0), xin)
+            xs.append(xin[None].float())
+            ts.append(t[None].float())
+        out.append(dict(name=f"{kind}_{i:03d}", cls=kind, inputs=xs, targets=ts, tsdf_m=ts[-1][0].double()))
+    return out
+
+
+def collate(samples: Sequence[dict]) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
+    """Stack samples level by level into a batch.
+
+    .. math:: X_l = [X_l^{(1)}; \\dots; X_l^{(B)}] \\in \\mathbb{R}^{B \\times C \\times r_l^3}
+
+    Parameters
+    ----------
+    samples : sequence of dict
+        From :func:`dataset_samples` or :func:`analytic_samples`.
+
+    Returns
+    -------
+    (inputs, targets) : lists of Tensor (B, C, r, r, r)
+
+    Thesis: §4.4.4.4 (mini-batches of 4 samples)
+    """
+    n_lev = len(samples[0]["inputs"])
+    return ([torch.stack([s["inputs"][l] for s in samples]) for l in range(n_lev)],
+            [torch.stack([s["targets"][l] for s in samples]) for l in range(n_lev)])
+
+
+# ----------------------------------------------------------------------------- config and loop
+@dataclass
+class FusionTrainConfig:
+    """One stage-wise OctNetFusion run (every field is a CLI option).
+
+    .. math:: \\theta \\leftarrow \\mathrm{Adam}\\Bigl(\\theta, \\nabla_\\theta \\sum_{l < k}
+              \\tfrac{1}{B r_l^3} \\textstyle\\sum |R_l - T_l| + \\lambda \\theta,\\ \\eta\\Bigr), \\quad k = 1..L
+
+    Attributes
+    ----------
+    levels : list of int
+        Resolutions of the pyramid (e.g. [16, 32]).
+    encoding : str
+    width, depth : int
+        Encoder–decoder width w and poolings.
+    epochs : list of int
+        Epochs per stage (the thesis: 50, 25, 25).
+    batch : int
+        B (the thesis: 4).
+    lr, weight_decay : float
+        η (the thesis: 10⁻⁴) and λ (10⁻⁴).
+    seed : int
+    data : str
+        ``"dataset"`` or ``"analytic"``.
+    classes : list of str or None
+        Training classes of the dataset.
+    n_train : int or None
+        At most this many training samples.
+    ckpt_every : int
+    max_steps : int or None
+        Stop (with a checkpoint) after this many steps in total (an interruption, for tests).
+
+    Thesis: §4.4.4.4 (Experimental Set-Up)
+    """
+
+    levels: list = field(default_factory=lambda: [16, 32])
+    encoding: str = "tsdf"
+    width: int = 8
+    depth: int = 2
+    epochs: list = field(default_factory=lambda: [10, 5])
+    batch: int = 4
+    lr: float = 1e-4
+    weight_decay: float = 1e-4
+    seed: int = 0
+    data: str = "dataset"
+    classes: list | None = None
+    n_train: int | None = None
+    ckpt_every: int = 20
+    max_steps: int | None = None
+
+    def __post_init__(self):
+        if self.encoding not in ENCODINGS:
+            raise ValueError(f"encoding: must be one of {ENCODINGS}, got {self.encoding!r}")
+        if self.data not in ("dataset", "analytic"):
+            raise ValueError(f"data: must be 'dataset' or 'analytic', got {self.data!r}")
+        if len(self.epochs) != len(self.levels):
+            raise ValueError(f"epochs: needs one number per level ({len(self.levels)}), got {self.epochs}")
+        if any(int(e) < 0 for e in self.epochs) or self.batch < 1:
+            raise ValueError(f"epochs/batch: need epochs >= 0 and batch >= 1, got {self.epochs}, {self.batch}")
+        if not (self.lr > 0 and self.weight_decay >= 0):
+            raise ValueError(f"lr, weight_decay: need lr > 0, weight_decay >= 0, got {self.lr}, {self.weight_decay}")
+
+    @property
+    def name(self) -> str:
+        """Run name, e.g. ``octnetfusion-tsdf-r16-32-w8-s0``."""
+        return f"octnetfusion-{self.encoding}-r{'-'.join(map(str, self.levels))}-w{self.width}-s{self.seed}-{self.data}"
+
+    #: Fields a checkpoint must share to be resumed (all but epochs, max_steps, ckpt_every).
+    resume_key = _octree_train.TrainConfig.resume_key
+
+
+def build_model(cfg: FusionTrainConfig) -> onf.OctNetFusion:
+    """The network of a run, initialised with the run's seed.
+
+    .. math:: \\theta_0 \\sim \\text{He}(\\text{seed})
+
+    Parameters
+    ----------
+    cfg : FusionTrainConfig
+
+    Returns
+    -------
+    OctNetFusion
+
+    Thesis: §4.4.4.4 (He initialisation of the first stage)
+    """
+    torch.manual_seed(cfg.seed)
+    return onf.OctNetFusion(cfg.levels, CHANNELS[cfg.encoding], cfg.width, cfg.depth, "tsdf")
+
+
+def default_ckpt_dir() -> Path:
+    """Checkpoint folder outside git: ``$THESISLIB_CACHE/fusion-runs`` (or ``~/.cache/thesislib/fusion-runs``).
+
+    .. math:: \\text{dir} = \\texttt{\\$THESISLIB\\_CACHE/fusion-runs}
+
+    Returns
+    -------
+    pathlib.Path
+
+    Thesis: §4.4.4.4 (training runs; infrastructure, no equation)
+    """
+    return _octree_train.default_ckpt_dir().with_name("fusion-runs")
+
+
+def train(cfg: FusionTrainConfig, samples: Sequence[dict], ckpt_dir=None, progress: bool = True,
+          log=None) -> tuple[onf.OctNetFusion, dict]:
+    """Stage-wise training (coarse to fine) with atomic checkpoints and resume.
+
+    Stage k = 1..L: ``n_levels = k``, loss summed over levels < k, teacher-forced structures;
+    at the start of stage k >= 2 level k-1 takes level k-2's weights.
+
+    .. math:: \\min_\\theta \\sum_{l < k} \\frac{1}{B r_l^3} \\sum_{n,v} |R_{l,nv} - T_{l,nv}| + \\frac{\\lambda}{2} \\|\\theta\\|^2
+
+    Parameters
+    ----------
+    cfg : FusionTrainConfig
+    samples : sequence of dict
+        Training samples (:func:`dataset_samples` / :func:`analytic_samples`).
+    ckpt_dir : path-like, optional
+        Default :func:`default_ckpt_dir`; ``None`` there too means no checkpoints if ``False``.
+    progress : bool
+        tqdm progress bar.
+    log : callable, optional
+        ``log(str)`` for one line per epoch.
+
+    Returns
+    -------
+    (OctNetFusion, dict)
+        The model (eval mode) and the history ``{"epochs": [...], "train_seconds", "steps"}``.
+
+    Raises
+    ------
+    ValueError
+        If ``samples`` is empty or its levels do not match ``cfg.levels``.
+
+    Thesis: §4.4.4.4 (stage-wise training, Adam, ℓ1, weight decay)
+    """
+    from tqdm.auto import tqdm
+
+    if not samples:
+        raise ValueError("train: samples is empty")
+    if [s.shape[-1] for s in samples[0]["inputs"]] != list(cfg.levels):
+        raise ValueError(f"train: samples have levels {[s.shape[-1] for s in samples[0]['inputs']]}, "
+                         f"cfg.levels {cfg.levels}")
+    torch.set_num_threads(max(1, torch.get_num_threads()))
+    model = build_model(cfg)
+    opt = torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    ck_path = None if ckpt_dir is False else Path(ckpt_dir or default_ckpt_dir()) / f"{cfg.name}.pt"
+    state = dict(stage=1, epoch=0, pos=0, steps=0, history=[], elapsed=0.0, stage_started=False)
+    if ck_path is not None and ck_path.exists():
+        ck = torch.load(ck_path, map_location="cpu", weights_only=False)
+        if ck["key"] == cfg.resume_key():
+            model.load_state_dict(ck["model"])
+            opt.load_state_dict(ck["opt"])
+            state = ck["state"]
+            if log:
+                log(f"resumed {ck_path} at stage {state['stage']} epoch {state['epoch']} step {state['pos']}")
+
+    def save():
+        if ck_path is not None:
+            atomic_write_bytes(ck_path, _torch_bytes(dict(key=cfg.resume_key(), model=model.state_dict(),
+                                                          opt=opt.state_dict(), state=state)))
+
+    n = len(samples)
+    t_start = time.perf_counter() - state["elapsed"]
+    while state["stage"] <= len(cfg.levels):
+        k = state["stage"]
+        if k >= 2 and not state["stage_started"]:
+            model.init_level_from_previous(k - 1)
+        state["stage_started"] = True
+        while state["epoch"] < int(cfg.epochs[k - 1]):
+            e = state["epoch"]
+            batches = batch_order(n, min(cfg.batch, n), cfg.seed, 1000 * k + e)
+            model.train()
+            bar = tqdm(total=len(batches), initial=state["pos"], desc=f"stage {k} epoch {e + 1}",
+                       disable=not progress, mininterval=5, file=sys.stdout)
+            losses = state.setdefault("epoch_losses", [])
+            while state["pos"] < len(batches):
+                xs, ts = collate([samples[i] for i in batches[state["pos"]]])
+                opt.zero_grad(set_to_none=True)
+                out = model(xs, ts, teacher_forcing=True, n_levels=k)
+                loss = model.loss(out, ts)
+                loss.backward()
+                opt.step()
+                losses.append(float(loss.detach()))
+                state["pos"] += 1
+                state["steps"] += 1
+                state["elapsed"] = time.perf_counter() - t_start
+                bar.update(1)
+                bar.set_postfix(loss=f"{losses[-1]:.4f}")
+                if state["steps"] % cfg.ckpt_every == 0:
+                    save()
+                if cfg.max_steps is not None and state["steps"] >= cfg.max_steps:
+                    save()
+                    bar.close()
+                    return model.eval(), state
+            bar.close()
+            rec = dict(stage=k, epoch=e + 1, loss=float(np.mean(losses)), seconds=round(state["elapsed"], 1))
+            state["history"].append(rec)
+            if log:
+                log(json.dumps(rec))
+            state.update(epoch=e + 1, pos=0, epoch_losses=[])
+            save()
+        state.update(stage=k + 1, epoch=0, pos=0, stage_started=False)
+        save()
+    return model.eval(), state
+
+
+# ----------------------------------------------------------------------------- evaluation
+def evaluate(model: onf.OctNetFusion, samples: Sequence[dict], truncation_m: float | None = None) -> dict:
+    """MAE, RMSE (mm) and Jaccard of the finest level against the ground truth, per shape and mean.
+
+    The prediction :math:`R_{L-1}` (units of τ) is turned into metres, :math:`f = \\tau R`, and
+    compared with the ground truth in metres (:func:`thesislib.fusion.metrics.fusion_metrics`,
+    Eq. 4.22-4.24); the octree of the finest level gives the leaf ratio.
+
+    .. math:: \\mathrm{MAE} = \\frac{1}{N} \\sum_i |f_i - t_i|, \\quad
+              \\mathrm{RMSE} = \\sqrt{\\tfrac1N \\textstyle\\sum_i (f_i - t_i)^2}, \\quad
+              J = \\frac{|f \\le 0 \\wedge t \\le 0|}{|f \\le 0 \\vee t \\le 0|}
+
+    Parameters
+    ----------
+    model : OctNetFusion
+    samples : sequence of dict
+        Test samples.
+    truncation_m : float, optional
+        τ of the finest level in metres (default :func:`thesislib.fusion.grid.truncation`).
+
+    Returns
+    -------
+    dict
+        ``mae``, ``rmse``, ``iou`` (means), ``leaf_ratio`` (mean leaves / dense voxels of the
+        finest level), ``per_shape`` (list), ``seconds_per_shape``.
+
+    Thesis: §4.4.4.4, Eq. (4.22)-(4.24), Table 4.2
+    """
+    from thesislib.fusion import grid as _grid
+    from thesislib.fusion import metrics as _m
+
+    r = model.resolutions[-1]
+    tau = _grid.truncation(r) if truncation_m is None else float(truncation_m)
+    rows, secs = [], []
+    for s in samples:
+        t0 = time.perf_counter()
+        out = model.predict([x[None] for x in s["inputs"]])
+        secs.append(time.perf_counter() - t0)
+        f = out.final.dense[0, 0].double() * tau
+        met = _m.fusion_metrics(f, s["tsdf_m"])
+        met.update(name=s["name"], cls=s.get("cls", ""), leaf_ratio=onf.structure_stats(out.final.octree)["ratio"])
+        rows.append(met)
+    mean = {k: float(np.mean([row[k] for row in rows])) for k in ("mae", "rmse", "iou", "leaf_ratio")}
+    mean.update(per_shape=rows, seconds_per_shape=float(np.median(secs)), n_shapes=len(rows))
+    return mean
+
+
+def baseline_metrics(split: str = "test", resolution: int = 32, classes: Sequence[str] | None = None,
+                     lam: float = 1.0, n_iter: int = 700, root=None, limit: int | None = None) -> dict:
+    """VolFus and TV-L1 on the dataset's shapes, scored like :func:`evaluate` (same inputs, same ground truth).
+
+    VolFus is the dataset's TSDF encoding (Eq. 4.20 of the N noisy views, metres); TV-L1 minimises
+    the histogram energy from it (:func:`thesislib.fusion.tvl1.tvl1_histogram`, Zach et al.):
+
+    .. math:: u^\\star = \\arg\\min_u \\sum_v \\|(\\nabla u)_v\\|_2 + \\lambda \\sum_{v,k} h_{vk} |u_v - c_k|
+
+    Parameters
+    ----------
+    split : str
+    resolution : int
+        R (a resolution stored in the dataset).
+    classes : sequence of str, optional
+    lam : float
+        λ of TV-L1 (the dataset helper's grid search: about 1 at 32³).
+    n_iter : int
+        Primal-dual iterations (the thesis: 700).
+    root : path-like, optional
+    limit : int, optional
+
+    Returns
+    -------
+    dict
+        ``{"volfus": {...}, "tvl1": {...}}`` with mean ``mae``, ``rmse``, ``iou`` and ``per_shape``.
+
+    Thesis: §4.4.4.4, Eq. (4.20), (4.22)-(4.24); Table 4.2 (VolFus and TV-L1 columns)
+    """
+    from thesislib.fusion import dataset as _ds
+    from thesislib.fusion import encodings as _enc
+    from thesislib.fusion import metrics as _m
+    from thesislib.fusion import tvl1 as _tv
+
+    rows = {"volfus": [], "tvl1": []}
+    for p in _ds.list_samples(root, split, classes)[:limit]:
+        s = _ds.load_sample(p)
+        t = fast.to_dense(s["target"][resolution])[0, 0].double()
+        vf = fast.to_dense(s["inputs"][resolution]["tsdf"])[0, 0].double()
+        hist = fast.to_dense(s["inputs"][resolution]["hist"])[0].double()
+        tv = _tv.tvl1_histogram(hist, _enc.histogram_centers(resolution), lam, n_iter, u0=vf)
+        for k, f in (("volfus", vf), ("tvl1", torch.as_tensor(tv).double())):
+            met = _m.fusion_metrics(f, t)
+            met.update(name=Path(p).stem, cls=Path(p).parent.name)
+            rows[k].append(met)
+    return {k: dict({m: float(np.mean([r[m] for r in v])) for m in ("mae", "rmse", "iou")}, per_shape=v,
+                    n_shapes=len(v), **({"lam": lam, "n_iter": n_iter} if k == "tvl1" else {}))
+            for k, v in rows.items()}
+
+
+def save_weights(model: onf.OctNetFusion, cfg: FusionTrainConfig, state: dict, path) -> str:
+    """Write the trained weights with their config and history atomically; returns the sha256.
+
+    .. math:: \\text{file} = (\\theta, \\text{config}, \\text{history})
+
+    Parameters
+    ----------
+    model : OctNetFusion
+    cfg : FusionTrainConfig
+    state : dict
+        The training state returned by :func:`train`.
+    path : path-like
+
+    Returns
+    -------
+    str
+        sha256 of the file.
+
+    Thesis: §4.4.4.4 (the trained network)
+    """
+    import hashlib
+
+    payload = _torch_bytes(dict(state_dict={k: v.float() for k, v in model.state_dict().items()},
+                                model=model.config(), train=dataclasses.asdict(cfg),
+                                history=state["history"], train_seconds=state["elapsed"], steps=state["steps"]))
+    atomic_write_bytes(Path(path), payload)
+    return hashlib.sha256(payload).hexdigest()
+
+
+def load_weights(path) -> onf.OctNetFusion:
+    """An OctNetFusion from a file written by :func:`save_weights` (eval mode).
+
+    .. math:: \\theta \\leftarrow \\text{file}
+
+    Parameters
+    ----------
+    path : path-like
+
+    Returns
+    -------
+    OctNetFusion
+        With ``.train_config`` (the run's config dict).
+
+    Thesis: §4.4.4.4 (the trained network)
+    """
+    ck = torch.load(Path(path), map_location="cpu", weights_only=True)
+    m = onf.OctNetFusion(**ck["model"])
+    m.load_state_dict(ck["state_dict"])
+    m.train_config = ck["train"]
+    return m.eval()
+
+
+# ----------------------------------------------------------------------------- CLI
+def main(argv: Sequence[str] | None = None) -> int:
+    """CLI: train (stage-wise, resumable) and write the weights; optionally evaluate on the test split.
+
+    .. math:: \\theta^\\star = \\mathrm{train}(\\text{cfg}), \\qquad \\text{metrics}(\\theta^\\star)
+
+    Parameters
+    ----------
+    argv : sequence of str, optional
+
+    Returns
+    -------
+    int
+        Exit status.
+
+    Thesis: §4.4.4.4
+    """
+    ap = argparse.ArgumentParser(prog="python -m thesislib.fusion.train", description=__doc__.split("\n")[0])
+    ap.add_argument("--levels", type=int, nargs="+", default=[16, 32])
+    ap.add_argument("--encoding", default="tsdf", choices=ENCODINGS)
+    ap.add_argument("--width", type=int, default=8)
+    ap.add_argument("--depth", type=int, default=2)
+    ap.add_argument("--epochs", type=int, nargs="+", default=None, help="epochs per stage")
+    ap.add_argument("--batch", type=int, default=4)
+    ap.add_argument("--lr", type=float, default=1e-4)
+    ap.add_argument("--weight-decay", type=float, default=1e-4)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--data", default="dataset", choices=("dataset", "analytic"))
+    ap.add_argument("--classes", nargs="*", default=None)
+    ap.add_argument("--test-classes", nargs="*", default=None)
+    ap.add_argument("--n-train", type=int, default=None)
+    ap.add_argument("--n-test", type=int, default=None)
+    ap.add_argument("--ckpt-dir", default=None)
+    ap.add_argument("--ckpt-every", type=int, default=20)
+    ap.add_argument("--max-steps", type=int, default=None)
+    ap.add_argument("--out", default=None, help="weights file")
+    ap.add_argument("--eval-json", default=None, help="write test metrics here")
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--no-progress", action="store_true")
+    a = ap.parse_args(argv)
+    torch.set_num_threads(a.threads)
+    epochs = a.epochs or [10] + [5] * (len(a.levels) - 1)
+    cfg = FusionTrainConfig(levels=a.levels, encoding=a.encoding, width=a.width, depth=a.depth, epochs=epochs,
+                            batch=a.batch, lr=a.lr, weight_decay=a.weight_decay, seed=a.seed, data=a.data,
+                            classes=a.classes, n_train=a.n_train, ckpt_every=a.ckpt_every, max_steps=a.max_steps)
+
+    def log(msg):
+        print(f"[{time.strftime('%H:%M:%S')}] {msg}", flush=True)
+
+    if cfg.data == "analytic":
+        train_set = analytic_samples(a.n_train or 32, cfg.levels, cfg.seed)
+        test_set = analytic_samples(a.n_test or 8, cfg.levels, cfg.seed + 10_000)
+    else:
+        train_set = dataset_samples("train", cfg.levels, cfg.encoding, cfg.classes, limit=a.n_train)
+        test_set = dataset_samples("test", cfg.levels, cfg.encoding, a.test_classes, limit=a.n_test)
+    log(f"{cfg.name}: {len(train_set)} train / {len(test_set)} test samples, levels {cfg.levels}")
+    model, state = train(cfg, train_set, a.ckpt_dir, progress=not a.no_progress, log=log)
+    if cfg.max_steps is not None and state["steps"] >= cfg.max_steps and state["stage"] <= len(cfg.levels):
+        log(f"stopped after {state['steps']} steps (max_steps)")
+        return 0
+    if a.out:
+        sha = save_weights(model, cfg, state, a.out)
+        log(f"weights -> {a.out} (sha256 {sha})")
+    if a.eval_json:
+        res = evaluate(model, test_set, None if cfg.data == "dataset" else 1.0)
+        res.update(config=dataclasses.asdict(cfg), train_seconds=state["elapsed"], steps=state["steps"],
+                   history=state["history"], test_names=[s["name"] for s in test_set])
+        atomic_write_bytes(Path(a.eval_json), json.dumps(res, indent=1).encode())
+        log(f"test: MAE {res['mae']:.3f} mm, RMSE {res['rmse']:.3f} mm, IoU {res['iou']:.3f} -> {a.eval_json}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
