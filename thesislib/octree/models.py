@@ -24,7 +24,12 @@ of the ModelNet10 subset used here.
 Orientation (§4.4.2, Eq. 4.15): :class:`OrientationResNet` is the same network with 4
 outputs normalised to a unit quaternion, trained with the mean squared error.
 
-Thesis: §4.4.1 (Fig. 4.13, Fig. 4.17), §4.4.2.1 (Eq. 4.15)
+Segmentation (§4.4.3, Fig. 4.24): :class:`SegmentationUNet` is the U-shaped OctNet (encoder with
+grid pooling, decoder with guided unpooling into the encoder's structure and skip connections),
+with its dense twin through :func:`dense_twin`; :func:`leaf_lookup` reads each point's leaf value
+(the back-projection of per-voxel outputs to the points).
+
+Thesis: §4.4.1 (Fig. 4.13, Fig. 4.17), §4.4.2.1 (Eq. 4.15), §4.4.3 (Fig. 4.24)
 """
 from __future__ import annotations
 
@@ -258,18 +263,20 @@ def dense_twin(model: ShapeResNet) -> ShapeResNet:
 
     Parameters
     ----------
-    model : ShapeResNet
+    model : ShapeResNet or SegmentationUNet
         An OctNet or dense network.
 
     Returns
     -------
-    ShapeResNet
+    ShapeResNet or SegmentationUNet
         Same class, resolution and weights, ``octree`` flipped, same train/eval mode and dtype.
 
     Thesis: §4.4.1 (OctNet vs DenseNet at equal parameters, Fig. 4.15-4.17)
     """
+    if isinstance(model, SegmentationUNet):
+        return _unet_twin(model)
     if not isinstance(model, ShapeResNet):
-        raise TypeError(f"model: needs a ShapeResNet, got {type(model).__name__}")
+        raise TypeError(f"model: needs a ShapeResNet or SegmentationUNet, got {type(model).__name__}")
     kw = dict(resolution=model.resolution, octree=not model.octree, global_pool=model.global_pool)
     twin = OrientationResNet(**kw) if isinstance(model, OrientationResNet) else ShapeResNet(n_outputs=model.n_outputs, **kw)
     p = next(model.parameters())
@@ -465,8 +472,9 @@ def pretrained(name: str) -> ShapeResNet:
 
     Returns
     -------
-    ShapeResNet
-        In eval mode; ``model.classes`` holds the class names of a classifier.
+    ShapeResNet or SegmentationUNet
+        In eval mode; ``model.classes`` holds the class names of a classifier (or the labels of
+        the facade segmentation U-net, whose input resolution is ``model.resolution``).
 
     Raises
     ------
@@ -475,7 +483,7 @@ def pretrained(name: str) -> ShapeResNet:
     thesislib.data.MissingDataError, thesislib.data.CorruptDataError
         If the weight file is missing or its sha256 differs from the manifest.
 
-    Thesis: §4.4.1 (the trained ModelNet10 classifier, Fig. 4.17), §4.4.2.1
+    Thesis: §4.4.1 (the trained ModelNet10 classifier, Fig. 4.17), §4.4.2.1, §4.4.3 (the facade U-net)
     """
     from thesislib import data as _data
 
@@ -483,7 +491,11 @@ def pretrained(name: str) -> ShapeResNet:
         raise ValueError(f"name: unknown pretrained model {name!r}; known: {sorted(PRETRAINED)}")
     spec = PRETRAINED[name]
     ck = torch.load(_data.path(spec["file"]), map_location="cpu", weights_only=True)
-    model = build(ck["task"], int(ck["resolution"]), ck["arch"] == "octnet")
+    if ck["task"] == "segmentation":
+        model = SegmentationUNet(int(ck["in_channels"]), len(ck["classes"]), tuple(ck["widths"]), ck["arch"] == "octnet")
+        model.resolution = int(ck["resolution"])
+    else:
+        model = build(ck["task"], int(ck["resolution"]), ck["arch"] == "octnet")
     model.load_state_dict(ck["state_dict"])
     model.classes = tuple(ck["classes"])
     return model.eval()
@@ -549,3 +561,230 @@ def classify(model: ShapeResNet, meshes, batch: int = 16) -> list[str]:
     finally:
         model.train(was)
     return out
+
+
+# ----------------------------------------------------------------------------- segmentation U-net (§4.4.3)
+#: Channels per level of the segmentation U-net (level 0 = input resolution).
+SEG_WIDTHS = (16, 32, 64)
+
+
+class ConvBlock(nn.Module):
+    """Two 3³ convolutions, each followed by batch normalisation and a ReLU (one U-net block).
+
+    .. math:: y = \\mathrm{relu}(\\mathrm{bn}_2(W_2 \\star \\mathrm{relu}(\\mathrm{bn}_1(W_1 \\star x))))
+
+    Parameters
+    ----------
+    c_in, c_out : int
+        Input and output channels.
+    layers : _Layers
+        Which layer types to use (octree or dense).
+
+    Thesis: §4.4.3, Fig. 4.24 ("each block comprises two convolution layers")
+    """
+
+    def __init__(self, c_in: int, c_out: int, layers: _Layers):
+        super().__init__()
+        self.conv1, self.bn1, self.relu1 = layers.conv(c_in, c_out), layers.bn(c_out), layers.relu()
+        self.conv2, self.bn2, self.relu2 = layers.conv(c_out, c_out), layers.bn(c_out), layers.relu()
+
+    def forward(self, x):
+        return self.relu2(self.bn2(self.conv2(self.relu1(self.bn1(self.conv1(x))))))
+
+
+class SegmentationUNet(nn.Module):
+    """U-shaped OctNet for per-voxel labels: encoder with pooling, guided unpooling, skip connections.
+
+    Level i (i = 0 … L-1, L = ``len(widths)``) runs a :class:`ConvBlock` with ``widths[i]``
+    channels; the encoder pools 2³ after every level but the last; the decoder unpools with
+    the *guide* of the encoder's feature octree at that level (so the output has exactly its
+    structure, Fig. 4.10d), concatenates that skip feature map, and runs a block; a last 3³
+    convolution gives ``n_classes`` logits per leaf of the input's structure:
+
+    .. math:: e_0 = B^e_0(x), \\quad e_i = B^e_i(\\mathrm{pool}(e_{i-1})), \\quad
+              d_{L-1} = e_{L-1}, \\quad d_i = B^d_i\\bigl([e_i, \\mathrm{unpool}_{e_i}(d_{i+1})]\\bigr), \\quad
+              z = W_\\text{head} \\star d_0
+
+    The dense twin (``octree=False``) uses ``Conv3d``/``BatchNorm3d``/``MaxPool3d``, nearest
+    up-sampling and ``torch.cat`` with the same parameter names. On an octree whose every
+    voxel is a finest-level leaf the two compute the same function.
+
+    Where this differs from the thesis (Fig. 4.24: four encoder blocks with pooling): the
+    default has L = 3 levels (two poolings) so that the architecture is the same at every input
+    resolution from 32³ up (a 32³ grid-octree has a 4³ grid of shallow octrees, which can be
+    grid-pooled twice); the thesis's height feature supplies the vertical context a deeper
+    network would see. Widths (16, 32, 64) are sized for CPU training.
+
+    Parameters
+    ----------
+    in_channels : int
+        Input features per voxel (colour, normal, height and the occupancy indicator: 8).
+    n_classes : int
+        |L| logits per voxel.
+    widths : sequence of int
+        Channels per level; L = len(widths) >= 1 levels, L - 1 poolings.
+    octree : bool
+        True: OctNet on a GridOctree (grid divisible by 2^(L-1)); False: the dense twin on
+        (N, C, R_d, R_h, R_w) with sides divisible by 2^(L-1).
+
+    Raises
+    ------
+    ValueError
+        For non-positive channel counts or an empty ``widths``.
+
+    Thesis: §4.4.3, Fig. 4.24 (U-shaped network with guided unpooling and skip connections);
+    §4.3.1.2, Eq. (4.13)-(4.14)
+    """
+
+    task = "segmentation"
+
+    def __init__(self, in_channels: int = 8, n_classes: int = 6, widths: Sequence[int] = SEG_WIDTHS,
+                 octree: bool = True):
+        super().__init__()
+        widths = tuple(widths)
+        for name, v in (("in_channels", in_channels), ("n_classes", n_classes)):
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ValueError(f"{name}: needs a positive int, got {v!r}")
+        if not widths or any(isinstance(w, bool) or not isinstance(w, int) or w < 1 for w in widths):
+            raise ValueError(f"widths: needs a non-empty sequence of positive ints, got {widths!r}")
+        L = _Layers(octree)
+        self.in_channels, self.n_classes, self.widths, self.octree = in_channels, n_classes, widths, octree
+        self.enc = nn.ModuleList([ConvBlock(c_in, c, L) for c_in, c in zip((in_channels,) + widths[:-1], widths)])
+        self.dec = nn.ModuleList([ConvBlock(widths[i] + widths[i + 1], widths[i], L) for i in range(len(widths) - 1)])
+        self.pool = L.pool()
+        self.head = L.conv(widths[0], n_classes)
+
+    @property
+    def levels(self) -> int:
+        """Number of resolution levels L (poolings: L - 1)."""
+        return len(self.widths)
+
+    def _check_input(self, x) -> None:
+        k = 2 ** (self.levels - 1)
+        if self.octree:
+            if not isinstance(x, fast.GridOctree):
+                raise TypeError(f"x: the OctNet U-net needs a GridOctree, got {type(x).__name__}")
+            if x.channels != self.in_channels or any(g % k for g in x.grid[1:]):
+                raise ValueError(f"x: needs {self.in_channels} channels and a grid (N, D, H, W) with D, H, W "
+                                 f"divisible by {k}, got {x.channels} channels and grid {x.grid}")
+        else:
+            if not isinstance(x, torch.Tensor):
+                raise TypeError(f"x: the dense U-net needs a tensor (N, C, D, H, W), got {type(x).__name__}")
+            if x.dim() != 5 or x.shape[1] != self.in_channels or any(s % k for s in x.shape[2:]):
+                raise ValueError(f"x: needs shape (N, {self.in_channels}, D, H, W) with sides divisible by {k}, "
+                                 f"got {tuple(x.shape)}")
+
+    def _unpool_cat(self, x, skip):
+        if self.octree:
+            data, trees, prefix = onn.GridUnpoolFunction.apply(x.data, x, skip)
+            return fast.GridOctree(skip.trees, torch.cat([skip.data, data], 1), skip.prefix_leafs, skip.grid)
+        return torch.cat([skip, F.interpolate(x, scale_factor=2, mode="nearest")], 1)
+
+    def forward(self, x):
+        self._check_input(x)
+        skips = []
+        for i, block in enumerate(self.enc):
+            x = block(x)
+            if i < self.levels - 1:
+                skips.append(x)
+                x = self.pool(x)
+        for i in reversed(range(self.levels - 1)):
+            x = self.dec[i](self._unpool_cat(x, skips[i]))
+        return self.head(x)
+
+
+def _unet_twin(model: SegmentationUNet) -> SegmentationUNet:
+    twin = SegmentationUNet(model.in_channels, model.n_classes, model.widths, not model.octree)
+    twin.to(next(model.parameters()).dtype)
+    twin.load_state_dict(model.state_dict())
+    return twin.train(model.training)
+
+
+def _check_coords(coords, grid) -> torch.Tensor:
+    """Voxel coordinates (P, 4) int64 (n, d, h, w) inside a grid (N, 8D, 8H, 8W); (P, 3) means n = 0."""
+    c = torch.as_tensor(coords)
+    if c.dtype.is_floating_point or c.dtype == torch.bool or c.dim() != 2 or c.shape[1] not in (3, 4):
+        raise ValueError(f"coords: needs integer voxel coordinates of shape (P, 4) (n, d, h, w) or (P, 3), "
+                         f"got {c.dtype} {tuple(c.shape)}")
+    c = c.to(torch.int64)
+    if c.shape[1] == 3:
+        c = torch.cat([torch.zeros(len(c), 1, dtype=torch.int64), c], 1)
+    n, d, h, w = grid
+    hi = torch.tensor([n, 8 * d, 8 * h, 8 * w])
+    bad = ((c < 0) | (c >= hi)).any(1)
+    if bad.any():
+        i = int(torch.nonzero(bad)[0])
+        raise ValueError(f"coords: {int(bad.sum())} voxels lie outside the grid (N, 8D, 8H, 8W) = "
+                         f"{tuple(hi.tolist())}, e.g. row {i} = {c[i].tolist()}")
+    return c.contiguous()
+
+
+def leaf_rows(o: fast.GridOctree, coords) -> torch.Tensor:
+    """Data row of the leaf containing each voxel: the leaf lookup of OctNet's back-projection.
+
+    .. math:: \\mathrm{row}(n, d, h, w) = \\mathrm{data\\_idx}(\\text{leaf of tree } (n, \\lfloor d/8 \\rfloor,
+              \\lfloor h/8 \\rfloor, \\lfloor w/8 \\rfloor) \\text{ containing } (d, h, w) \\bmod 8)
+
+    Parameters
+    ----------
+    o : GridOctree
+        Grid (N, D, H, W).
+    coords : Tensor or ndarray, shape (P, 4) or (P, 3)
+        Integer voxel coordinates (n, d, h, w) in [0, N) x [0, 8D) x [0, 8H) x [0, 8W); (P, 3)
+        means n = 0.
+
+    Returns
+    -------
+    Tensor (P,) int64
+
+    Raises
+    ------
+    TypeError
+        If ``o`` is not a GridOctree.
+    ValueError
+        For float or mis-shaped coordinates, or voxels outside the grid (the first is named).
+
+    Thesis: §4.3.1.1, Eq. (4.3) (data index of a cell); §4.4.3 (back-projection to the points)
+    """
+    if not isinstance(o, fast.GridOctree):
+        raise TypeError(f"o: needs a GridOctree, got {type(o).__name__}")
+    c = _check_coords(coords, o.grid)
+    return fast._ext.voxel_rows(o.trees, o.prefix_leafs, list(o.grid), c)
+
+
+def leaf_lookup(out, coords) -> torch.Tensor:
+    """The value of each voxel's cell: per-point output of an OctNet (or a dense tensor's gather).
+
+    .. math:: y_p = O[n_p, d_p, h_p, w_p] = O_{\\mathrm{row}(p)} \\ (\\text{GridOctree}), \\qquad
+              y_p = T_{n_p, :, d_p, h_p, w_p} \\ (\\text{dense})
+
+    Differentiable in ``out`` (an index into the leaf data or the tensor).
+
+    Parameters
+    ----------
+    out : GridOctree or Tensor (N, C, D', H', W')
+        Per-leaf values (e.g. the U-net's logits) or the dense twin's output.
+    coords : Tensor or ndarray, shape (P, 4) or (P, 3)
+        Integer voxel coordinates (n, d, h, w).
+
+    Returns
+    -------
+    Tensor (P, C)
+
+    Raises
+    ------
+    TypeError
+        If ``out`` is neither a GridOctree nor a 5-d tensor.
+    ValueError
+        As :func:`leaf_rows`.
+
+    Thesis: §4.4.3 ("we back-project the per-voxel semantic class estimates to the input 3D point cloud")
+    """
+    if isinstance(out, fast.GridOctree):
+        return out.data[leaf_rows(out, coords)]
+    if not isinstance(out, torch.Tensor) or out.dim() != 5:
+        raise TypeError(f"out: needs a GridOctree or a tensor (N, C, D, H, W), got "
+                        f"{getattr(out, 'shape', type(out).__name__)}")
+    n, _, d, h, w = out.shape
+    c = _check_coords(coords, (n, d / 8, h / 8, w / 8))
+    return out[c[:, 0], :, c[:, 1], c[:, 2], c[:, 3]]
