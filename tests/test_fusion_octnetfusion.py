@@ -273,3 +273,59 @@ def test_bad_input_errors_name_the_argument():
         onf.next_structure(ts[1], onf.full_structure(1, 16))
     with pytest.raises(ValueError, match="multiple of 8"):
         onf.full_structure(1, 12)
+
+
+# ----------------------------------------------------------------------------- training (thesislib.fusion.train)
+def test_analytic_samples_targets_are_exact_truncated_distances():
+    from thesislib.fusion import train as tr
+
+    s = tr.analytic_samples(2, (16, 32), seed=3)
+    assert [x.shape for x in s[0]["inputs"]] == [(1, 16, 16, 16), (1, 32, 32, 32)]
+    for smp in s:
+        t = smp["targets"][1][0]
+        assert t.min() == -1 and t.max() == 1                  # truncated inside and outside
+        # |grad T| = 1 / truncation (voxel units) inside the band: exact distances
+        band = t.abs() < 0.5
+        gz = (t[2:, 1:-1, 1:-1] - t[:-2, 1:-1, 1:-1]) / 2
+        gy = (t[1:-1, 2:, 1:-1] - t[1:-1, :-2, 1:-1]) / 2
+        gx = (t[1:-1, 1:-1, 2:] - t[1:-1, 1:-1, :-2]) / 2
+        g = torch.sqrt(gx ** 2 + gy ** 2 + gz ** 2)[band[1:-1, 1:-1, 1:-1]]
+        assert abs(float(g.median()) - 0.25) < 0.01
+        assert (smp["inputs"][1] == -1).float().mean() > (smp["targets"][1] == -1).float().mean()  # unobserved
+
+
+def test_normalize_encoding_units_and_errors():
+    from thesislib.fusion import train as tr
+
+    x = torch.tensor([-0.8, -0.2, 0.0, 0.1, 0.5]).reshape(1, 5, 1, 1)
+    assert torch.allclose(tr.normalize_encoding(x, "tsdf", 0.4), torch.tensor([-1, -0.5, 0, 0.25, 1.0]).reshape(x.shape))
+    h = torch.zeros(10, 1, 1, 2)
+    h[2, 0, 0, 0], h[3, 0, 0, 0] = 1.0, 3.0
+    hn = tr.normalize_encoding(h, "hist", 0.4)
+    assert float(hn[:, 0, 0, 0].sum()) == pytest.approx(1.0) and float(hn[:, 0, 0, 1].sum()) == 0.0
+    with pytest.raises(ValueError, match="x needs shape \\(10, R, R, R\\)"):
+        tr.normalize_encoding(x, "hist", 0.4)
+    with pytest.raises(ValueError, match="encoding must be one of"):
+        tr.normalize_encoding(x, "sdf", 0.4)
+
+
+def test_stage_wise_training_resumes_to_the_same_weights(tmp_path):
+    from thesislib.fusion import train as tr
+
+    samples = tr.analytic_samples(4, (16, 32), seed=1)
+    cfg = dict(levels=[16, 32], width=1, depth=2, epochs=[1, 1], batch=2, lr=1e-3, data="analytic", ckpt_every=1)
+    full, st = tr.train(tr.FusionTrainConfig(**cfg), samples, tmp_path / "a", progress=False)
+    assert st["steps"] == 4 and [h["stage"] for h in st["history"]] == [1, 2]
+    part, st2 = tr.train(tr.FusionTrainConfig(max_steps=3, **cfg), samples, tmp_path / "b", progress=False)
+    assert st2["steps"] == 3
+    resumed, st3 = tr.train(tr.FusionTrainConfig(**cfg), samples, tmp_path / "b", progress=False)
+    assert st3["steps"] == 4
+    for k, v in full.state_dict().items():
+        assert torch.allclose(v, resumed.state_dict()[k], atol=1e-6), k
+    path = tmp_path / "w.pt"
+    sha = tr.save_weights(full, tr.FusionTrainConfig(**cfg), st, path)
+    assert len(sha) == 64
+    back = tr.load_weights(path)
+    assert all(torch.equal(v, back.state_dict()[k]) for k, v in full.state_dict().items())
+    res = tr.evaluate(back, samples[:2], truncation_m=1.0)
+    assert res["n_shapes"] == 2 and 0 <= res["iou"] <= 1 and res["mae"] > 0 and 0 < res["leaf_ratio"] <= 1
