@@ -3,6 +3,7 @@ grid-octrees, the cache, batching and the quaternion helpers (Thesis §4.4.1-§4
 from __future__ import annotations
 
 import hashlib
+import json
 import re
 
 import numpy as np
@@ -278,10 +279,10 @@ FEW = ["bathtub_0107", "bathtub_0108", "bathtub_0116", "bathtub_0126"]     # sma
 
 
 def test_cache_returns_bit_identical_octrees_and_builds_nothing_twice(tmp_path):
-    ds1 = M.ModelNetOctrees("test", 16, names=FEW, cache=tmp_path, progress=False)
+    ds1 = M.ModelNetOctrees("test", 16, names=FEW, cache=M.OctreeCache(tmp_path, shipped=False), progress=False)
     assert ds1.built == 4 == len(ds1)
     items1 = [ds1[i] for i in range(len(ds1))]
-    ds2 = M.ModelNetOctrees("test", 16, names=FEW, cache=tmp_path, progress=False)
+    ds2 = M.ModelNetOctrees("test", 16, names=FEW, cache=M.OctreeCache(tmp_path, shipped=False), progress=False)
     items2 = [ds2[i] for i in range(len(ds2))]
     assert ds2.built == 0 and ds2.cache.builds == 0 and ds2.cache.hits == 4
     for (a, la), (b, lb) in zip(items1, items2):
@@ -373,13 +374,78 @@ def test_folder_tree_of_the_official_layout(tmp_path):
 
 def test_command_line_build_is_resumable(tmp_path, capsys):
     args = ["build", "--res", "8", "16", "--split", "test", "--classes", "bathtub", "--names", *FEW,
-            "--cache", str(tmp_path)]
+            "--cache", str(tmp_path), "--no-shipped"]
     assert M.main(args) == 0
     assert "built 8 octrees" in capsys.readouterr().out
     assert M.main(args) == 0
     assert "built 0 octrees" in capsys.readouterr().out
     ds = M.ModelNetOctrees("test", 16, names=FEW, cache=tmp_path, progress=False)
     assert ds.built == 0
+
+
+# ----------------------------------------------------------------------------- shipped pack
+def test_shipped_pack_holds_exactly_the_current_keys_of_the_pack_sets():
+    """A voxelization change (CODE_VERSION) or a changed item list makes the pack stale: rebuild it
+    with ``python -m thesislib.octree.modelnet pack`` and update its manifest row."""
+    pack = M._shipped_pack()
+    cache = M.OctreeCache(shipped=False)
+    want = {cache.key(s.sha256, r, rot) for s, rot, r in M.pack_items()}
+    assert len(pack) == len(want) and all(k in pack for k in want)
+    with np.load(D.path(M.PACK)) as z:
+        meta = json.loads(z["meta"].item())
+        assert meta["code_version"] == M.CODE_VERSION and meta["padding"] == M.PADDING
+        assert sorted(z.files) == sorted([f"{a}_{r}" for r in (8, 16, 32) for a in ("keys", "bits")] + ["meta"])
+
+
+def test_shipped_pack_equals_fresh_voxelization_on_samples():
+    cache = M.OctreeCache(shipped=False)
+    pack = M._shipped_pack()
+    items = [(s, rot, r) for s, rot, r in M.pack_items()]
+    picks = [items[0], items[800], items[800 + 249]]                       # cls 8^3: first train/test bathtubs
+    ori16 = [it for it in items if it[2] == 16 and it[1] is not None]
+    picks += [ori16[0], ori16[9], ori16[800]]                                # orientation: rotated chairs
+    picks += [it for it in items if it[2] == 32][:1] + [it for it in items if it[2] == 32][250:251]
+    meshes = {s.member: M.load_off(raw, s.member) for s, raw in M.read_member([p[0] for p in picks])}
+    for s, rot, r in picks:
+        occ = pack.occupancy(cache.key(s.sha256, r, rot))
+        np.testing.assert_array_equal(occ, M.voxelize(meshes[s.member], r, rot), err_msg=f"{s.name} {r}^3")
+
+
+def test_empty_cache_reads_the_pack_and_builds_nothing(tmp_path):
+    ds = M.ModelNetOctrees("test", 8, names=FEW, cache=tmp_path, progress=False)
+    assert ds.built == 0 and len(ds) == 4
+    o, y = ds[1]
+    assert ds.cache.shipped_hits == 1 and ds.cache.hits == 0 and y == 0
+    own = M.ModelNetOctrees("test", 8, names=FEW[1:2], cache=M.OctreeCache(tmp_path / "own", shipped=False),
+                            progress=False)
+    assert own.built == 1
+    b = own[0][0]
+    assert fast.same_structure(o, b) and torch.equal(o.data, b.data)
+    assert not list(tmp_path.glob("??/*.npz"))                    # the pack is read, not copied
+    # what the pack lacks is still built (16^3 classification is not among PACK_SETS)
+    assert M.ModelNetOctrees("test", 16, names=FEW, cache=tmp_path / "x", progress=False).built == 4
+    with pytest.raises(TypeError, match="shipped: needs a bool"):
+        M.OctreeCache(tmp_path, shipped="yes")
+
+
+def test_write_pack_reproduces_the_shipped_rows_byte_for_byte(tmp_path):
+    sets = [("classification", "test", 8)]
+    pack, cache = M._shipped_pack(), M.OctreeCache(tmp_path / "c", shipped=False)
+    for s, rot, r in M.pack_items(sets):                                     # the cache, filled from the pack
+        key = cache.key(s.sha256, r, rot)
+        cache.store(key, M._to_octree(pack.occupancy(key)))
+    assert M.write_pack(tmp_path / "a.npz", sets, cache=cache, progress=False) == {8: 250}
+    M.write_pack(tmp_path / "b.npz", sets, cache=cache, progress=False)
+    assert (tmp_path / "a.npz").read_bytes() == (tmp_path / "b.npz").read_bytes()   # fixed zip dates
+    with np.load(tmp_path / "a.npz") as z, np.load(D.path(M.PACK)) as ref:
+        rows = {k: i for i, k in enumerate(ref["keys_8"])}
+        assert [f for f in z.files if f != "meta"] == ["keys_8", "bits_8"]
+        np.testing.assert_array_equal(z["bits_8"], ref["bits_8"][[rows[k] for k in z["keys_8"]]])
+    assert cache.builds == 0
+    with pytest.raises(ValueError, match="task must be"):
+        M.pack_items([("segmentation", "test", 8)])
+    with pytest.raises(ValueError, match="split"):
+        M.pack_items([("classification", "val", 8)])
 
 
 # ----------------------------------------------------------------------------- quaternions

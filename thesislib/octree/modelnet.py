@@ -75,7 +75,7 @@ __all__ = [
     "quat_from_euler", "quat_to_matrix", "quat_multiply", "quat_conjugate", "matrix_to_quat",
     "angular_error", "random_orientations", "voxelize", "voxelize_pyramid", "octree",
     "preprocess", "point_cloud_octree", "OctreeCache", "default_cache_dir", "batch_octrees", "collate",
-    "ModelNetOctrees", "build_cache", "main",
+    "ModelNetOctrees", "build_cache", "PACK", "PACK_SETS", "pack_items", "write_pack", "main",
 ]
 
 #: The ten ModelNet10 classes in alphabetical order (folder order of the official zip); label = index.
@@ -100,6 +100,15 @@ CODE_VERSION: str = "modelnet-2"
 SNAP_BITS: int = 30
 #: Registered name of the archive of the ModelNet10 subset.
 ARCHIVE: str = _data.MODELNET10_ARCHIVE
+#: Registered name of the shipped occupancy pack (:func:`write_pack`), read by :class:`OctreeCache`.
+PACK: str = "modelnet10/octrees-packed.npz"
+#: The sets in the pack as ``(task, split, resolution)``: what notebooks 04-05 and 04-06 read
+#: (the 8^3 classification sets, the 16^3 orientation sets, the 32^3 orientation test set),
+#: plus the 32^3 classification test set on which the shipped classifier is evaluated.
+PACK_SETS: tuple[tuple[str, str, int], ...] = (
+    ("classification", "train", 8), ("classification", "test", 8),
+    ("orientation", "train", 16), ("orientation", "test", 16),
+    ("orientation", "test", 32), ("classification", "test", 32))
 
 
 # ----------------------------------------------------------------------------- shape records
@@ -1081,7 +1090,11 @@ class OctreeCache:
     An entry is an ``.npz`` with the trees (int32) and the leaf data (uint8, the occupancy is
     0/1, so the float32 data is restored bit-identically), written to a temporary file and
     moved into place with ``os.replace`` (atomic: a crash never leaves a half-written entry).
-    An unreadable entry is rebuilt.  ``hits`` and ``builds`` count what happened.
+    An unreadable entry is rebuilt.  Below the folder lies a read-only layer, the shipped
+    pack :data:`PACK` (occupancy bits of the sets :data:`PACK_SETS`, same keys, sha256-checked
+    by :mod:`thesislib.data`): a key the folder lacks is taken from it, so those sets need no
+    voxelization with an empty cache.  ``hits``, ``shipped_hits`` and ``builds`` count what
+    happened.
 
     .. math:: \\text{key} = \\operatorname{sha256}(\\text{mesh sha256} \\,|\\, R \\,|\\, p \\,|\\,
               \\text{rotation} \\,|\\, \\text{code version})
@@ -1090,13 +1103,19 @@ class OctreeCache:
     ----------
     root : path-like, optional
         Cache folder (default :func:`default_cache_dir`).
+    shipped : bool
+        Also read the shipped pack (default); False: only the folder (and builds).
 
     Thesis: §4.4.1 (pre-computed grid-octrees, as OctNet's ``.oc`` files)
     """
 
-    def __init__(self, root: str | os.PathLike | None = None):
+    def __init__(self, root: str | os.PathLike | None = None, shipped: bool = True):
+        if not isinstance(shipped, bool):
+            raise TypeError(f"shipped: needs a bool, got {type(shipped).__name__}")
         self.root = Path(root) if root is not None else default_cache_dir()
+        self.shipped = shipped
         self.hits = 0
+        self.shipped_hits = 0
         self.builds = 0
 
     def key(self, mesh_sha256: str, resolution: int, rotation=None, padding: float = PADDING) -> str:
@@ -1111,13 +1130,17 @@ class OctreeCache:
         return self.root / key[:2] / f"{key}.npz"
 
     def __contains__(self, key: str) -> bool:
-        return self.file(key).is_file()
+        return self.file(key).is_file() or (self.shipped and key in _shipped_pack())
 
     def load(self, key: str) -> fast.GridOctree | None:
-        """The cached octree, or None if absent or unreadable."""
+        """The cached octree (folder first, then the shipped pack), or None if absent or unreadable."""
         f = self.file(key)
         if not f.is_file():
-            return None
+            occ = _shipped_pack().occupancy(key) if self.shipped else None
+            if occ is None:
+                return None
+            self.shipped_hits += 1
+            return _to_octree(occ)
         try:
             with np.load(f) as z:
                 trees = torch.from_numpy(np.ascontiguousarray(z["trees"], dtype=np.int32))
@@ -1156,6 +1179,176 @@ class OctreeCache:
             self.builds += 1
             self.store(key, o)
         return o
+
+
+# ----------------------------------------------------------------------------- shipped pack
+class _Pack:
+    """Key -> occupancy lookup over the arrays of a pack file (``keys_R``, ``bits_R`` per R)."""
+
+    def __init__(self, arrays: dict[str, np.ndarray] | None = None):
+        self._where: dict[str, tuple[int, int]] = {}
+        self._bits: dict[int, np.ndarray] = {}
+        for name, keys in (arrays or {}).items():
+            if not name.startswith("keys_"):
+                continue
+            r = int(name[5:])
+            bits = arrays[f"bits_{r}"]
+            if bits.shape != (len(keys), r ** 3 // 8) or bits.dtype != np.uint8:
+                raise ValueError(f"{PACK}: bits_{r} has shape {bits.shape} {bits.dtype}, "
+                                 f"expected ({len(keys)}, {r ** 3 // 8}) uint8")
+            self._bits[r] = bits
+            self._where.update((k.decode("ascii"), (r, i)) for i, k in enumerate(keys))
+
+    def __contains__(self, key: str) -> bool:
+        return key in self._where
+
+    def __len__(self) -> int:
+        return len(self._where)
+
+    def occupancy(self, key: str) -> np.ndarray | None:
+        if key not in self._where:
+            return None
+        r, i = self._where[key]
+        return np.unpackbits(self._bits[r][i]).astype(bool).reshape(r, r, r)
+
+
+@lru_cache(maxsize=1)
+def _shipped_pack() -> _Pack:
+    """The registered pack (sha256-verified once per process); empty if the file is absent."""
+    try:
+        f = _data.path(PACK)
+    except (_data.MissingDataError, _data.UnknownDataError):
+        return _Pack()
+    with np.load(f) as z:
+        return _Pack({k: z[k] for k in z.files if k.startswith(("keys_", "bits_"))})
+
+
+def pack_items(sets: Sequence[tuple[str, str, int]] = PACK_SETS, seed: int = 0
+               ) -> list[tuple[Shape, np.ndarray | None, int]]:
+    """The (shape, rotation, resolution) items of ``(task, split, R)`` sets, as the Datasets list them.
+
+    Classification: every shape of the split in its canonical pose; orientation: the
+    :data:`ORIENTATION_CLASSES` shapes under their 10 seeded random rotations
+    (:class:`ModelNetOctrees` with the same ``seed``).
+
+    .. math:: \{(s, \text{rot}, R) : (s, \text{rot}) \in \text{items}(\text{task}, \text{split}),\;
+              (\text{task}, \text{split}, R) \in \text{sets}\}
+
+    Parameters
+    ----------
+    sets : sequence of (str, str, int)
+        ``("classification" | "orientation", "train" | "test", R)``.
+    seed : int
+        Seed of the orientation rotations.
+
+    Returns
+    -------
+    list of (Shape, ndarray (3, 3) or None, int)
+
+    Raises
+    ------
+    ValueError
+        On an unknown task or split or a bad resolution.
+
+    Thesis: §4.4.1 (classification data), §4.4.2 (orientation data)
+    """
+    out = []
+    for task, split, r in sets:
+        if task not in ("classification", "orientation"):
+            raise ValueError(f"sets: task must be 'classification' or 'orientation', got {task!r}")
+        ori = task == "orientation"
+        rows = shapes(split, classes=ORIENTATION_CLASSES if ori else None)
+        r = _check_res(r, "sets")
+        out.extend((it.shape, it.rotation, r) for it in _items(rows, split, None, ori, seed))
+    return out
+
+
+def _npz_member(zf, name: str, array: np.ndarray) -> None:
+    import io
+    import zipfile
+
+    buf = io.BytesIO()
+    np.lib.format.write_array(buf, np.ascontiguousarray(array), allow_pickle=False)
+    info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
+    info.compress_type = zipfile.ZIP_DEFLATED
+    zf.writestr(info, buf.getvalue(), compresslevel=9)
+
+
+def write_pack(out: str | os.PathLike, sets: Sequence[tuple[str, str, int]] = PACK_SETS,
+               cache: OctreeCache | str | os.PathLike | None = None, progress: bool = True) -> dict:
+    """Write the occupancy of every octree of ``sets`` into one ``.npz`` (the shipped :data:`PACK`).
+
+    Each octree's occupancy grid (the finest-level leaves, :func:`thesislib.octree.fast.to_dense`
+    of an entry of the cache) is stored as ``np.packbits`` of its ``[d, h, w]`` raster, under its
+    :class:`OctreeCache` key: arrays ``keys_R`` (n,) ``S64`` and ``bits_R`` (n, R^3 / 8) uint8 per
+    resolution, plus ``meta`` (JSON: code version, padding, sets).  Missing octrees are built
+    first (:func:`build_cache`, into ``cache``, never from an existing pack); the zip members
+    carry a fixed date, so the same sets and code give the same bytes; written atomically.
+
+    .. math:: \text{bits}_R[i] = \operatorname{packbits}(\operatorname{vec}(\mathrm{occ}_R(s_i, \text{rot}_i)))
+
+    Parameters
+    ----------
+    out : path-like
+    sets : sequence of (str, str, int)
+        As :func:`pack_items`.
+    cache : OctreeCache or path-like, optional
+        Where octrees are looked up and built (default :func:`default_cache_dir`).
+    progress : bool
+
+    Returns
+    -------
+    dict
+        ``{R: number of octrees}``.
+
+    Raises
+    ------
+    ValueError
+        As :func:`pack_items` and :func:`build_cache`.
+
+    Thesis: §4.4.1 (pre-computed grid-octrees, as OctNet's ``.oc`` files)
+    """
+    import json
+    import zipfile
+
+    root = cache.root if isinstance(cache, OctreeCache) else cache
+    cache = OctreeCache(root, shipped=False)
+    items = pack_items(sets)
+    for r in sorted({r for _, _, r in items}):
+        build_cache([(s, rot) for s, rot, rr in items if rr == r], [r], cache, progress=progress)
+    keys: dict[int, list[bytes]] = {}
+    bits: dict[int, list[np.ndarray]] = {}
+    seen: set[str] = set()
+    for s, rot, r in items:
+        key = cache.key(s.sha256, r, rot)
+        if key in seen:
+            continue
+        seen.add(key)
+        o = cache.load(key)
+        if o is None:                                   # pragma: no cover - built just above
+            raise RuntimeError(f"write_pack: {s.member} at {r}^3 vanished from the cache")
+        occ = fast.to_dense(o)[0, 0].numpy() > 0.5
+        keys.setdefault(r, []).append(key.encode("ascii"))
+        bits.setdefault(r, []).append(np.packbits(occ.ravel()))
+    meta = dict(code_version=CODE_VERSION, padding=PADDING, sets=[list(x) for x in sets],
+                layout="bits_R[i] = np.packbits(occupancy[d, h, w].ravel()); key as OctreeCache.key",
+                command="python -m thesislib.octree.modelnet pack")
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=out.parent, prefix=".tmp-", suffix=".npz")
+    try:
+        with os.fdopen(fd, "wb") as fh, zipfile.ZipFile(fh, "w") as zf:
+            for r in sorted(keys):
+                _npz_member(zf, f"keys_{r}", np.array(keys[r], dtype="S64"))
+                _npz_member(zf, f"bits_{r}", np.stack(bits[r]))
+            _npz_member(zf, "meta", np.array(json.dumps(meta, sort_keys=True)))
+        os.replace(tmp, out)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    _shipped_pack.cache_clear()
+    return {r: len(v) for r, v in keys.items()}
 
 
 # ----------------------------------------------------------------------------- batching
@@ -1445,7 +1638,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ----------
     argv : sequence of str, optional
         ``build --res 8 16 32 64 --split train test [--rotations N] [--orientation]
-        [--cache DIR] [--root DIR] [--log FILE]``.
+        [--cache DIR] [--root DIR] [--log FILE] [--no-shipped]``, or ``pack [--out FILE]
+        [--cache DIR]`` (:func:`write_pack`).
 
     Returns
     -------
@@ -1469,9 +1663,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     b.add_argument("--classes", nargs="+", default=None, help="only these classes")
     b.add_argument("--names", nargs="+", default=None, help="only these shapes (file stems)")
     b.add_argument("--log", default=None, help="append one timing line per shape to this file")
+    b.add_argument("--no-shipped", action="store_true",
+                   help="build what the shipped pack holds as well (the cache folder alone counts)")
+    k = sub.add_parser("pack", help=f"write the shipped occupancy pack ({PACK}) of PACK_SETS")
+    k.add_argument("--out", default=str(_data.data_dir() / PACK))
+    k.add_argument("--cache", default=None)
     args = p.parse_args(argv)
     torch.set_num_threads(1)
-    cache = OctreeCache(args.cache)
+    if args.cmd == "pack":
+        t0 = time.perf_counter()
+        counts = write_pack(args.out, cache=args.cache)
+        print(f"packed {counts} octrees into {args.out} in {time.perf_counter() - t0:.1f}s; "
+              f"sha256 {_data.sha256_file(args.out)}, {os.path.getsize(args.out)} bytes")
+        return 0
+    cache = OctreeCache(args.cache, shipped=not args.no_shipped)
     logf = open(args.log, "a") if args.log else None
     log = (lambda line: (logf.write(line + "\n"), logf.flush())) if logf else None
     t0 = time.perf_counter()
