@@ -329,3 +329,28 @@ def test_stage_wise_training_resumes_to_the_same_weights(tmp_path):
     assert all(torch.equal(v, back.state_dict()[k]) for k, v in full.state_dict().items())
     res = tr.evaluate(back, samples[:2], truncation_m=1.0)
     assert res["n_shapes"] == 2 and 0 <= res["iou"] <= 1 and res["mae"] > 0 and 0 < res["leaf_ratio"] <= 1
+
+
+def test_fuse_returns_a_clipped_tsdf_in_metres_on_any_reachable_pyramid():
+    import trimesh
+
+    from thesislib.fusion import grid, views
+
+    torch.manual_seed(9)
+    m = onf.OctNetFusion((8, 16), width=1, depth=1).eval()
+    m.train_config = {"encoding": "tsdf"}
+    with torch.no_grad():
+        m.levels[1].head.bias.fill_(3.0)                 # far outside [-1, 1] before the clip
+    cams = views.sphere_cameras(2, fx=40.0, fy=40.0, cx=31.5, cy=23.5, width=64, height=48)
+    mesh = grid.normalize_mesh(trimesh.creation.icosphere(2))
+    depths = views.render_depths(mesh, cams)
+    for r in (16, 32):                                   # the trained pyramid and the shifted one
+        f = onf.fuse(depths, cams, r, model=m)
+        assert f.shape == (r, r, r) and f.dtype == torch.float64
+        tau = grid.truncation(r)
+        assert float(f.abs().max()) <= tau + 1e-9
+        assert float(f.max()) == pytest.approx(tau)      # the clip is active
+    r = m.reconstruction(torch.tensor([-3.0, -0.5, 0.2, 7.0]))
+    assert torch.equal(r, torch.tensor([-1.0, -0.5, 0.2, 1.0]))
+    with pytest.raises(ValueError, match="resolution"):
+        onf.fuse(depths, cams, 12, model=m)

@@ -610,6 +610,24 @@ class OctNetFusion(nn.Module):
                 total = total + F.binary_cross_entropy_with_logits(pred, t)
         return total
 
+    def reconstruction(self, r: torch.Tensor) -> torch.Tensor:
+        """The reconstruction a prediction stands for: the TSDF projected onto [-1, 1], or σ(R).
+
+        .. math:: \\hat T = \\mathrm{clip}(R, -1, 1) \\ (\\text{TSDF}), \\qquad \\hat o = \\sigma(R) \\ (\\text{occupancy})
+
+        Training uses the linear output (§4.4.4.3); a truncated distance lies in [-τ, τ] by
+        definition, so the evaluation and :func:`fuse` clip to it (the projection onto the set of
+        admissible values, which can only lower every voxel's error).
+
+        Parameters
+        ----------
+        r : Tensor
+            Predictions in units of the truncation (or logits).
+
+        Thesis: §4.4.4.3 (TSDF output with a linear activation), Eq. (4.20) (truncation)
+        """
+        return r.clamp(-1.0, 1.0) if self.output == "tsdf" else torch.sigmoid(r)
+
     @torch.no_grad()
     def predict(self, inputs, n_levels: int | None = None) -> FusionOutput:
         """Test-time inference: predicted structures, no gradients, eval mode restored after.
@@ -715,9 +733,10 @@ def fuse(depths, cameras, resolution: int, model: OctNetFusion | None = None) ->
     coarser levels by 2³ average pooling, as in training; the pyramid is the shipped one's
     shifted to end at :math:`R` (the network is fully convolutional and its TSDF is in units of
     the truncation, 4 voxels of each level, so the same weights apply to (R/2, R); the shipped
-    network was trained with R = 32). Returns the finest prediction in metres:
+    network was trained with R = 32). Returns the finest prediction, clipped to the truncation
+    range (:meth:`OctNetFusion.reconstruction`), in metres:
 
-    .. math:: f = \\tau_R \\, R_{L-1}\\bigl(X_0, \\dots, X_{L-1}\\bigr) \\in [-\\tau_R, \\tau_R]^{R^3}
+    .. math:: f = \\tau_R \\, \\mathrm{clip}\\bigl(R_{L-1}(X_0, \\dots, X_{L-1}), -1, 1\\bigr) \\in [-\\tau_R, \\tau_R]^{R^3}
 
     Parameters
     ----------
@@ -759,7 +778,7 @@ def fuse(depths, cameras, resolution: int, model: OctNetFusion | None = None) ->
     x = normalize_encoding(_enc.encode(depths, cameras, r, enc), enc, _grid.truncation(r))
     xs = _pyramid({r: x}, levels)
     out = net.predict([v[None] for v in xs])
-    return out.final.dense[0, 0].double() * _grid.truncation(r)
+    return net.reconstruction(out.final.dense[0, 0]).double() * _grid.truncation(r)
 
 
 def _shifted(model: OctNetFusion, levels) -> OctNetFusion:

@@ -448,7 +448,8 @@ def train(cfg: FusionTrainConfig, samples: Sequence[dict], ckpt_dir=None, progre
 def evaluate(model: onf.OctNetFusion, samples: Sequence[dict], truncation_m: float | None = None) -> dict:
     """MAE, RMSE (mm) and Jaccard of the finest level against the ground truth, per shape and mean.
 
-    The prediction :math:`R_{L-1}` (units of τ) is turned into metres, :math:`f = \\tau R`, and
+    The prediction :math:`R_{L-1}` (units of τ) is clipped to [-1, 1] and turned into metres,
+    :math:`f = \\tau\\,\\mathrm{clip}(R, -1, 1)` (:meth:`~thesislib.fusion.octnetfusion.OctNetFusion.reconstruction`), and
     compared with the ground truth in metres (:func:`thesislib.fusion.metrics.fusion_metrics`,
     Eq. 4.22-4.24); the octree of the finest level gives the leaf ratio.
 
@@ -482,7 +483,7 @@ def evaluate(model: onf.OctNetFusion, samples: Sequence[dict], truncation_m: flo
         t0 = time.perf_counter()
         out = model.predict([x[None] for x in s["inputs"]])
         secs.append(time.perf_counter() - t0)
-        f = out.final.dense[0, 0].double() * tau
+        f = model.reconstruction(out.final.dense[0, 0]).double() * tau
         met = _m.fusion_metrics(f, s["tsdf_m"])
         met.update(name=s["name"], cls=s.get("cls", ""), leaf_ratio=onf.structure_stats(out.final.octree)["ratio"])
         rows.append(met)
@@ -492,7 +493,8 @@ def evaluate(model: onf.OctNetFusion, samples: Sequence[dict], truncation_m: flo
 
 
 def baseline_metrics(split: str = "test", resolution: int = 32, classes: Sequence[str] | None = None,
-                     lam: float = 1.0, n_iter: int = 700, root=None, limit: int | None = None) -> dict:
+                     lam: float = 1.0, n_iter: int = 700, root=None, limit: int | None = None,
+                     with_tvl1: bool = True) -> dict:
     """VolFus and TV-L1 on the dataset's shapes, scored like :func:`evaluate` (same inputs, same ground truth).
 
     VolFus is the dataset's TSDF encoding (Eq. 4.20 of the N noisy views, metres); TV-L1 minimises
@@ -512,6 +514,8 @@ def baseline_metrics(split: str = "test", resolution: int = 32, classes: Sequenc
         Primal-dual iterations (the thesis: 700).
     root : path-like, optional
     limit : int, optional
+    with_tvl1 : bool
+        Also run TV-L1 (False: VolFus only).
 
     Returns
     -------
@@ -525,14 +529,17 @@ def baseline_metrics(split: str = "test", resolution: int = 32, classes: Sequenc
     from thesislib.fusion import metrics as _m
     from thesislib.fusion import tvl1 as _tv
 
-    rows = {"volfus": [], "tvl1": []}
+    rows = {"volfus": [], "tvl1": []} if with_tvl1 else {"volfus": []}
     for p in _ds.list_samples(root, split, classes)[:limit]:
         s = _ds.load_sample(p)
         t = fast.to_dense(s["target"][resolution])[0, 0].double()
         vf = fast.to_dense(s["inputs"][resolution]["tsdf"])[0, 0].double()
-        hist = fast.to_dense(s["inputs"][resolution]["hist"])[0].double()
-        tv = _tv.tvl1_histogram(hist, _enc.histogram_centers(resolution), lam, n_iter, u0=vf)
-        for k, f in (("volfus", vf), ("tvl1", torch.as_tensor(tv).double())):
+        fused = [("volfus", vf)]
+        if with_tvl1:
+            hist = fast.to_dense(s["inputs"][resolution]["hist"])[0].double()
+            tv = _tv.tvl1_histogram(hist, _enc.histogram_centers(resolution), lam, n_iter, u0=vf)
+            fused.append(("tvl1", torch.as_tensor(tv).double()))
+        for k, f in fused:
             met = _m.fusion_metrics(f, t)
             met.update(name=Path(p).stem, cls=Path(p).parent.name)
             rows[k].append(met)
@@ -593,6 +600,58 @@ def load_weights(path) -> onf.OctNetFusion:
     return m.eval()
 
 
+#: Table 4.2 of the thesis (64³, 4 views, σ = 0.02, all ModelNet classes): MAE / RMSE (mm), Jaccard.
+THESIS_TABLE_4_2_64 = {
+    "volfus": dict(mae=4.136, rmse=17.408, iou=0.683), "tvl1": dict(mae=3.899, rmse=16.888, iou=0.674),
+    "occ": dict(mae=2.095, rmse=8.518, iou=0.787), "tdf_occ": dict(mae=1.987, rmse=7.939, iou=0.797),
+    "tsdf": dict(mae=1.710, rmse=7.466, iou=0.824), "hist": dict(mae=1.715, rmse=7.243, iou=0.818)}
+
+
+def assemble_results(runs: dict, baselines: dict, shipped: str | None = None) -> dict:
+    """One results record: OctNetFusion per input encoding beside VolFus and TV-L1 on the same shapes.
+
+    .. math:: \\{\\mathrm{MAE}, \\mathrm{RMSE}, J\\}_{\\text{method}} \\text{ on the same test shapes}
+
+    Parameters
+    ----------
+    runs : dict
+        encoding -> the JSON record written by the CLI's ``--eval-json``.
+    baselines : dict
+        :func:`baseline_metrics`'s record.
+    shipped : str, optional
+        Which encoding's weights are shipped.
+
+    Returns
+    -------
+    dict
+        ``table`` (method -> mean mae, rmse, iou), ``per_shape``, ``runs`` (config, history,
+        train seconds), ``thesis_table_4_2_64``.
+
+    Raises
+    ------
+    ValueError
+        If the runs were tested on different shapes than the baselines.
+
+    Thesis: §4.4.4.4, Table 4.2
+    """
+    names = [r["name"] for r in baselines["volfus"]["per_shape"]]
+    table, per_shape, meta = {}, {}, {}
+    for k in ("volfus", "tvl1"):
+        if k in baselines:
+            table[k] = {m: baselines[k][m] for m in ("mae", "rmse", "iou")}
+            per_shape[k] = baselines[k]["per_shape"]
+    for enc, rec in runs.items():
+        got = [r["name"] for r in rec["per_shape"]]
+        if got != names:
+            raise ValueError(f"assemble_results: run {enc!r} was tested on {got}, the baselines on {names}")
+        table[f"octnetfusion_{enc}"] = {m: rec[m] for m in ("mae", "rmse", "iou", "leaf_ratio")}
+        per_shape[f"octnetfusion_{enc}"] = rec["per_shape"]
+        meta[enc] = {k: rec[k] for k in ("config", "train_seconds", "steps", "history", "seconds_per_shape")}
+    return dict(table=table, test_shapes=names, per_shape=per_shape, runs=meta, shipped=shipped,
+                thesis_table_4_2_64=THESIS_TABLE_4_2_64,
+                tvl1_settings={k: baselines["tvl1"][k] for k in ("lam", "n_iter")} if "tvl1" in baselines else None)
+
+
 # ----------------------------------------------------------------------------- CLI
 def main(argv: Sequence[str] | None = None) -> int:
     """CLI: train (stage-wise, resumable) and write the weights; optionally evaluate on the test split.
@@ -632,8 +691,55 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--eval-json", default=None, help="write test metrics here")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--no-progress", action="store_true")
+    ap.add_argument("--baselines-json", default=None, help="only compute VolFus / TV-L1 on the test split, write here")
+    ap.add_argument("--tvl1-lambda", type=float, default=1.0)
+    ap.add_argument("--no-tvl1", action="store_true")
+    ap.add_argument("--assemble", nargs="+", default=None, metavar="ENC=RUN.json",
+                    help="only assemble --results from run records and --baselines-json")
+    ap.add_argument("--results", default=None)
+    ap.add_argument("--evaluate-weights", default=None,
+                    help="only evaluate this weights file on the test split at --levels (may differ from training)")
+    ap.add_argument("--shipped", default=None)
+    ap.add_argument("--gen64", nargs=2, default=None, metavar=("EVAL_64.json", "BASELINES_64.json"),
+                    help="with --assemble: attach the 64^3 evaluation of the shipped weights and VolFus at 64^3")
     a = ap.parse_args(argv)
     torch.set_num_threads(a.threads)
+    if a.assemble:
+        runs = {kv.split("=", 1)[0]: json.loads(Path(kv.split("=", 1)[1]).read_text()) for kv in a.assemble}
+        res = assemble_results(runs, json.loads(Path(a.baselines_json).read_text()), a.shipped)
+        if a.gen64:
+            ev, bl = (json.loads(Path(x).read_text()) for x in a.gen64)
+            if [r["name"] for r in ev["per_shape"]] != [r["name"] for r in bl["volfus"]["per_shape"]]:
+                raise ValueError("--gen64: the two records were computed on different shapes")
+            res["generalization_64"] = dict(
+                note="the 32^3-trained weights on the pyramid 32^3 -> 64^3 (fully convolutional, TSDF in units of the "
+                     "truncation); not trained at 64^3",
+                octnetfusion={k: ev[k] for k in ("mae", "rmse", "iou", "leaf_ratio")},
+                volfus={k: bl["volfus"][k] for k in ("mae", "rmse", "iou")},
+                per_shape=dict(octnetfusion=ev["per_shape"], volfus=bl["volfus"]["per_shape"]))
+        atomic_write_bytes(Path(a.results), json.dumps(res, indent=1).encode())
+        print(json.dumps(res["table"], indent=1))
+        return 0
+    if a.evaluate_weights:
+        model = load_weights(a.evaluate_weights)
+        if list(model.resolutions) != list(a.levels):
+            model = onf._shifted(model, a.levels)
+        enc = model.train_config["encoding"]
+        test_set = dataset_samples("test", a.levels, enc, a.test_classes, limit=a.n_test)
+        res = evaluate(model, test_set)
+        ck = torch.load(a.evaluate_weights, map_location="cpu", weights_only=True)
+        res.update(weights=str(a.evaluate_weights), levels=list(a.levels), encoding=enc,
+                   test_names=[s["name"] for s in test_set], config=ck["train"], history=ck["history"],
+                   train_seconds=ck["train_seconds"], steps=ck["steps"])
+        atomic_write_bytes(Path(a.eval_json), json.dumps(res, indent=1).encode())
+        print({k: round(res[k], 3) for k in ("mae", "rmse", "iou", "leaf_ratio")})
+        return 0
+    if a.baselines_json:
+        res = baseline_metrics("test", max(a.levels), a.test_classes, a.tvl1_lambda, 700, limit=a.n_test,
+                               with_tvl1=not a.no_tvl1)
+        atomic_write_bytes(Path(a.baselines_json), json.dumps(res, indent=1).encode())
+        print({k: {m: round(v[m], 3) for m in ("mae", "rmse", "iou")} for k, v in res.items()})
+        return 0
     epochs = a.epochs or [10] + [5] * (len(a.levels) - 1)
     cfg = FusionTrainConfig(levels=a.levels, encoding=a.encoding, width=a.width, depth=a.depth, epochs=epochs,
                             batch=a.batch, lr=a.lr, weight_decay=a.weight_decay, seed=a.seed, data=a.data,
