@@ -875,6 +875,7 @@ def run_table_3_5(configs, out_json, *, progress: bool = True) -> dict:
             with torch.no_grad():
                 p = model.variational.params()
             h = hist["history"]
+            h = h[:1] if lab == "Net+PD" else h  # the untrained PD-Net: epoch 0 only
             res["rows"][lab] = {
                 "strategy": None if lab == "Net+PD" else cfg["strategy"],
                 "val": {k.removeprefix("val_"): v for k, v in val.items()
