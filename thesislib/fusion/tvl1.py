@@ -46,9 +46,10 @@ __all__ = ["STEP", "DEFAULT_LAMBDA", "prox_histogram_l1", "tvl1_energy", "tvl1_d
 #: Primal and dual step :math:`\tau = \sigma`, from :math:`\|\nabla\|^2 \le 12` (3-D).
 STEP = primal_dual_step_sizes(math.sqrt(imaging.grad_norm_sq_bound(3)))[0]
 
-#: Data weight :math:`\lambda` chosen by grid search on validation shapes (see
-#: ``thesislib/fusion/baselines.py`` and data/results/fusion/baselines.json).
-DEFAULT_LAMBDA = 0.5
+#: Data weight :math:`\lambda` per resolution, chosen by grid search on validation shapes (MAE,
+#: 4 views, sigma 0.02; data/results/fusion/baselines.json: 1.0 at 32^3, 2.0 at 64^3), i.e.
+#: :math:`\lambda = R / 32` (used for other resolutions too).
+DEFAULT_LAMBDA = {32: 1.0, 64: 2.0}
 
 
 def _check_hist(hist, centers) -> tuple[torch.Tensor, torch.Tensor]:
@@ -216,7 +217,7 @@ def tvl1_dual_bound(p, hist, centers, lam: float) -> float:
     return float(-hstar.sum())
 
 
-def tvl1_histogram(hist, centers, lam: float = DEFAULT_LAMBDA, n_iter: int = 700, u0=None,
+def tvl1_histogram(hist, centers, lam: float = 1.0, n_iter: int = 700, u0=None,
                    return_dual: bool = False, dtype: torch.dtype = torch.float32):
     """Minimise the TV-L1 histogram energy by primal-dual iterations (Algorithm 6).
 
@@ -288,7 +289,7 @@ def tvl1_histogram(hist, centers, lam: float = DEFAULT_LAMBDA, n_iter: int = 700
     return (u * scale, y) if return_dual else u * scale
 
 
-def tvl1(depths, cameras, resolution: int, lam: float = DEFAULT_LAMBDA, n_iter: int = 700) -> torch.Tensor:
+def tvl1(depths, cameras, resolution: int, lam: float | None = None, n_iter: int = 700) -> torch.Tensor:
     """TV-L1 fusion of depth maps: histogram of votes, then :func:`tvl1_histogram` from VolFus.
 
     .. math:: u^\\star = \\arg\\min_u \\sum_v \\|(\\nabla u)_v\\|_2 + \\lambda \\sum_v \\sum_k h_{vk}\\,|u_v - c_k|
@@ -301,8 +302,8 @@ def tvl1(depths, cameras, resolution: int, lam: float = DEFAULT_LAMBDA, n_iter: 
         One per map.
     resolution : int
         :math:`R`.
-    lam : float
-        :math:`\\lambda` (:data:`DEFAULT_LAMBDA`, tuned on validation shapes).
+    lam : float, optional
+        :math:`\\lambda`; default :math:`R/32` (:data:`DEFAULT_LAMBDA`, tuned on validation shapes).
     n_iter : int
         Primal-dual iterations.
 
@@ -319,6 +320,8 @@ def tvl1(depths, cameras, resolution: int, lam: float = DEFAULT_LAMBDA, n_iter: 
     Thesis: §4.4.4.4 (TV-L1 fusion of Zach et al. [268])
     """
     r = _grid.check_resolution(resolution)
+    if lam is None:
+        lam = DEFAULT_LAMBDA.get(r, r / 32.0)
     hist = _enc.tsdf_histogram(depths, cameras, r).to(torch.float64)
     u0, _ = _enc.tsdf(depths, cameras, r)
     return tvl1_histogram(hist, _enc.histogram_centers(r), lam, n_iter, u0=u0)
