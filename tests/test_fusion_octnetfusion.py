@@ -114,9 +114,9 @@ def test_occupancy_variant_bce_and_split_on_probabilities():
     occ = [(t < 0).float() for t in pyramid(sphere_tsdf, res)]
     out = m(occ, occ, teacher_forcing=True)
     loss = m.loss(out, occ)
-    want = sum(float(torch.nn.functional.binary_cross_entropy(torch.sigmoid(out.levels[l].dense), occ[l]))
+    want = sum(float(torch.nn.functional.binary_cross_entropy(torch.sigmoid(out.levels[l].dense.detach()), occ[l]))
                for l in range(2))
-    assert float(loss) == pytest.approx(want, rel=1e-5)
+    assert float(loss.detach()) == pytest.approx(want, rel=1e-5)
     loss.backward()
     chain = ref_chain(occ, 1.0, "occupancy", 0.5)
     assert np.array_equal(out.levels[1].octree.trees.numpy(), chain[1].trees)
