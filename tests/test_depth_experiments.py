@@ -66,6 +66,7 @@ def test_every_row_same_budget_and_duplicate_row_copied(tiny):
     assert sorted(res["3.2"]) == ["Huber eps=0.004", "MSE"]
     assert res["budget"]["epochs"] == 2 and res["budget"]["max_steps_per_epoch"] == 1
     assert res["budget"]["width"] == 4 and res["budget"]["val_size"] == 32
+    assert res["scale"].startswith("REDUCED") and "2 epochs x 1 steps of 2 patches of 32^2" in res["scale"]
     # Table 3.2's MSE row is Table 3.1's MSRCNN(5,d,r) row: copied, not trained again
     mse, ref = res["3.2"]["MSE"], res["3.1"]["MSRCNN(5,d,r)"]
     assert mse["same_as"] == "Table 3.1 MSRCNN(5,d,r)"

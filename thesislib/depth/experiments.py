@@ -376,6 +376,14 @@ def run_tables(config, out_json, *, rows: str = "all") -> dict:
     return res
 
 
+def _degradation_label(vd) -> str:
+    if not vd:
+        return "benchmark noise"
+    noise = vd.get("noise")
+    return f"{vd.get('method', 'bicubic')} + {noise} noise" if noise else \
+        f"{vd.get('method', 'bicubic')}, noise-free"
+
+
 def write_card(weights, eval_json, out_md, *, command: str, notes: str = "") -> str:
     r"""The model card of shipped weights: command, seed, data, epochs, wall time, metrics.
 
@@ -425,7 +433,8 @@ def write_card(weights, eval_json, out_md, *, command: str, notes: str = "") -> 
              f"machine shared with other jobs)", "",
              "## Metrics (RMSE, MAE in disparity px; OL>x in %)", "",
              "| set | RMSE | MAE | OL>1 | OL>5 | OL>10 |", "|---|---|---|---|---|---|",
-             f"| validation (renders, x{f}, benchmark noise) | {fmt(w['val'])} |"]
+             f"| validation (renders, x{f}, {_degradation_label(cfg.get('val_degradation'))}) | "
+             f"{fmt(w['val'])} |"]
     for table, label in (("noisy", "noisy Middlebury (Table 3.7)"),
                          ("noise_free", "noise-free Middlebury (Table 3.6, nearest input)")):
         for m, r in ev[table].items():

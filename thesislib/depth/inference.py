@@ -28,6 +28,8 @@ __all__ = ["PRETRAINED", "super_resolve", "load_model", "pretrained", "input_map
 PRETRAINED: dict[str, str] = {
     "net-x4": "weights/net-x4.pt",
     "net-x2": "weights/net-x2.pt",
+    "net-x2-nf": "weights/net-x2-nf.pt",
+    "net-x4-nf": "weights/net-x4-nf.pt",
     "pdnet-x4": "weights/pdnet-x4.pt",
 }
 
@@ -255,7 +257,9 @@ def pretrained(name: str = "net-x4", *, root: str | os.PathLike | None = None):
     ----------
     name : str
         One of :data:`PRETRAINED` (``"net-x4"``, ``"net-x2"``: MSRCNN(5, d, r) for ×4 and
-        ×2, Huber loss; ``"pdnet-x4"``: PD-Net, the ×4 Net + NLHuber_7-L2 trained end to end,
+        ×2, Huber loss, mostly noisy inputs, Table 3.7; ``"net-x4-nf"``, ``"net-x2-nf"``: the same
+        fine-tuned on noise-free nearest-neighbour inputs, Table 3.6; ``"pdnet-x4"``: PD-Net,
+        the ×4 Net + NLHuber_7-L2 trained end to end,
         :mod:`thesislib.depth.pdnet`; cards in ``data/weights/<name>.md``).
     root : path-like, optional
         Data folder (see :func:`thesislib.data.data_dir`).

@@ -8,6 +8,7 @@
 # and trains on nearest inputs only, without noise and without rounding, with the MAE loss
 # (Eq. 3.41; Table 3.2: MAE ~ the best Huber), Adam lr 5e-4, model selection on nearest
 # noise-free validation inputs. Same maps, patches and network as net-x4.yaml.
+# epochs: 8 (12 for net-x2-nf; cut to fit the session: the CPU was shared with other jobs).
 model:
   name: MSRCNN
   n: 5
@@ -58,7 +59,7 @@ loss:
   name: mae
 lr: 0.0005
 batch_size: 16
-epochs: 12
+epochs: 8
 patches_per_map: 16
 patch_size: 128
 seed: 0
