@@ -171,9 +171,12 @@ def exercise_conv2d_weight_grad(weight_grad: Callable) -> None:
     import torch.nn.functional as F
 
     rng = np.random.default_rng()
-    for _ in range(5):
+    for trial in range(5):
         n, ci, co = (int(v) for v in rng.integers(1, 4, 3))
-        k, s = int(rng.integers(1, 5)), int(rng.integers(1, 4))
+        # the first case always has a kernel that a flip changes and a stride > 1, so that a
+        # flipped (true-convolution) or stride-ignoring answer cannot pass by the luck of the draw
+        k = int(rng.integers(2, 5)) if trial == 0 else int(rng.integers(1, 5))
+        s = int(rng.integers(2, 4)) if trial == 0 else int(rng.integers(1, 4))
         p = int(rng.integers(0, k // 2 + 1))
         h, w = (int(v) for v in rng.integers(k, 12, 2))
         x = rng.standard_normal((n, ci, h, w))
