@@ -230,8 +230,12 @@ def exercise_huber_conjugate(conj: Callable[[np.ndarray, float, float, float], n
         x = np.linspace(c - 60.0, c + 60.0, 240001)
         hx = np.abs(x - c)
         f = alpha * np.where(hx <= eps, hx ** 2 / (2 * eps), hx - eps / 2)
+        # the grid maximum of <x, y> - f(x) misses the true one by at most curvature * dx^2 / 8,
+        # and the curvature of f is at most alpha / eps: the tolerance follows that bound
+        dx = float(x[1] - x[0])
         check_close(got[:len(inside)], conjugate.conjugate_on_grid(f, x, inside),
-                    name=f"f*(y) against the discrete conjugate ({label})", rtol=0, atol=1e-6)
+                    name=f"f*(y) against the discrete conjugate ({label})", rtol=0,
+                    atol=1e-9 + 1.01 * alpha / eps * dx ** 2 / 8)
     passed("Exercise: conjugate of the Huber function")
 
 
