@@ -68,7 +68,11 @@ def exercise_leaky_relu_std(std_fn: Callable[[int, float], float]) -> None:
     (He's :math:`\\sqrt{2/n_{in}}` at :math:`a = 0`, LeCun's :math:`\\sqrt{1/n_{in}}` at
     :math:`a = 1`).  Checked for random fan-ins and slopes drawn here, and by pushing data
     through 30 layers of width 400 initialised with the answer: the variance must stay within
-    a factor 3 of the first layer's.
+    a factor 10 of the first layer's.  (With the right scale the log of that ratio is a random
+    walk with a standard deviation of about 0.41 over 30 layers, so a factor 3 would fail a
+    correct answer about once in a hundred draws; a factor 10 is 5.6 standard deviations.  A
+    wrong slope term, e.g. :math:`1 + a` for :math:`1 + a^2`, changes the variance by a factor
+    :math:`((1+a^2)/(1+a))^{30} < 10^{-2}` at the slopes drawn for this part.)
     """
     rng = np.random.default_rng()
     for _ in range(8):
@@ -78,7 +82,7 @@ def exercise_leaky_relu_std(std_fn: Callable[[int, float], float]) -> None:
               f"std_fn({n_in}, {a:.3g}) must return one number, got {type(got).__name__}")
         check_close(float(got), np.sqrt(2.0 / ((1.0 + a * a) * n_in)), name=f"std_fn({n_in}, a={a:.3g})",
                     rtol=1e-9)
-    a, width = float(rng.uniform(0.05, 0.5)), 400
+    a, width = float(rng.uniform(0.3, 0.5)), 400
     h = rng.standard_normal((500, width))
     variances = []
     for _ in range(30):
@@ -86,7 +90,7 @@ def exercise_leaky_relu_std(std_fn: Callable[[int, float], float]) -> None:
         variances.append(z.var())
         h = np.maximum(z, a * z)
     ratio = variances[-1] / variances[0]
-    check(1 / 3 < ratio < 3, f"with your scale the variance changes by {ratio:.3g} over 30 layers")
+    check(1 / 10 < ratio < 10, f"with your scale the variance changes by {ratio:.3g} over 30 layers")
     passed("leaky-ReLU initialization scale")
 
 
