@@ -267,9 +267,8 @@ def evaluate_weights(path) -> dict:
 
 
 def _write_json_atomic(obj, path: Path) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(obj, indent=1))
-    os.replace(tmp, path)
+    from thesislib.depth.train import _atomic_text
+    _atomic_text(json.dumps(obj, indent=1), path)
 
 
 def _row_cfg(base: dict, name: str, kwargs: dict, loss: dict, out: Path) -> dict:
@@ -447,10 +446,8 @@ def write_card(weights, eval_json, out_md, *, command: str, notes: str = "") -> 
     if notes:
         lines += ["", "## Reduced from the thesis", "", notes.strip()]
     text = "\n".join(lines) + "\n"
-    out = Path(out_md)
-    tmp = out.with_name(out.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, out)
+    from thesislib.depth.train import _atomic_text
+    _atomic_text(text, Path(out_md))
     return text
 
 

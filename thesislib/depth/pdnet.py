@@ -337,13 +337,12 @@ def postprocess_layer(model: str, n: int | None, setting: dict, n_iter: int = 30
 
 def _atomic_json(obj, path) -> None:
     import json
-    import os
     from pathlib import Path
+
+    from thesislib.depth.train import _atomic_text
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
-    tmp.write_text(json.dumps(obj, indent=1))
-    os.replace(tmp, path)
+    _atomic_text(json.dumps(obj, indent=1), path)
 
 
 def _val_inputs(cfg: dict):
@@ -981,10 +980,8 @@ def write_pdnet_card(weights, table_json, out_md, *, command: str, notes: str = 
     if notes:
         lines += ["", "## Reduced from the thesis", "", notes.strip()]
     text = "\n".join(lines) + "\n"
-    out = Path(out_md)
-    tmp = out.with_name(out.name + f".tmp{os.getpid()}")
-    tmp.write_text(text)
-    os.replace(tmp, out)
+    from thesislib.depth.train import _atomic_text
+    _atomic_text(text, Path(out_md))
     return text
 
 
