@@ -147,3 +147,28 @@ def test_config_and_run_reject_bad_input(tmp_path):
     with pytest.raises(ValueError, match="train_set"):
         train.run(_cfg(batch=8), ListSet(4, 8, "classification", 0), ListSet(2, 8, "classification", 0),
                   None, tmp_path, progress=False)
+
+
+def test_step_decay_schedule_and_resume_across_the_drop(tmp_path):
+    cfg = _cfg(epochs=3, lr_drop=(1, 2), lr_gamma=0.5)
+    assert [cfg.lr_at(e) for e in range(4)] == [1e-3, 5e-4, 2.5e-4, 2.5e-4]
+    assert _cfg().resume_key() == {k: v for k, v in cfg.resume_key().items() if k not in ("lr_drop", "lr_gamma")}
+    tr, te = ListSet(8, 8, "classification", 2), ListSet(4, 8, "classification", 3)
+    full = train.run(cfg, tr, te, None, tmp_path / "a", progress=False, log=lambda s: None)
+    assert [h["lr"] for h in full["history"]] == [1e-3, 5e-4, 2.5e-4]
+    # stopped mid-epoch 2 (after the first drop), resumed: the same weights as the uninterrupted run
+    stop = train.run(_cfg(epochs=3, lr_drop=(1, 2), lr_gamma=0.5, max_steps=3), tr, te, None, tmp_path / "b",
+                     progress=False, log=lambda s: None)
+    assert stop["interrupted"]
+    train.run(cfg, tr, te, None, tmp_path / "b", progress=False, log=lambda s: None)
+    _assert_same_state(_weights(tmp_path / "a", cfg), _weights(tmp_path / "b", cfg))
+    # the schedule changes the trajectory: a constant-rate run ends elsewhere
+    const = _cfg(epochs=3)
+    train.run(const, tr, te, None, tmp_path / "c", progress=False, log=lambda s: None)
+    w_a, w_c = _weights(tmp_path / "a", cfg), _weights(tmp_path / "c", const)
+    assert any(not torch.equal(w_a[k], w_c[k]) for k in w_a if w_a[k].is_floating_point())
+    for bad, word in (((0,), "lr_drop"), ((3, 2), "lr_drop"), ("5", "lr_drop")):
+        with pytest.raises((ValueError, TypeError), match=word):
+            _cfg(lr_drop=bad)
+    with pytest.raises(ValueError, match="lr_gamma"):
+        _cfg(lr_drop=(1,), lr_gamma=0.0)

@@ -72,8 +72,13 @@ class TrainConfig:
         Checkpoint every this many steps (and at every epoch end).
     max_steps : int or None
         Stop (with a checkpoint) after this many steps in total — an interruption, for tests.
+    lr_drop : tuple of int
+        Step decay (annealing at the end of training, §2.3.3): epoch ``e`` (0-based) trains at
+        :math:`\eta\,\gamma^{|\{m \in \text{lr\_drop} : m \le e\}|}` (``()``: constant η, the thesis's protocol).
+    lr_gamma : float
+        γ of the step decay, in (0, 1].
 
-    Thesis: §4.4.1 (Experimental Set-Up)
+    Thesis: §4.4.1 (Experimental Set-Up); §2.3.3 (learning rate annealed at the end of training)
     """
 
     task: str = "classification"
@@ -87,8 +92,19 @@ class TrainConfig:
     dtype: str = "float32"
     ckpt_every: int = 50
     max_steps: int | None = None
+    lr_drop: tuple = ()
+    lr_gamma: float = 0.1
 
     def __post_init__(self):
+        if isinstance(self.lr_drop, (str, bytes)) or not hasattr(self.lr_drop, "__iter__"):
+            raise TypeError(f"lr_drop: needs a sequence of epoch indices, got {self.lr_drop!r}")
+        drops = tuple(self.lr_drop)
+        if any(isinstance(m, bool) or not isinstance(m, int) or m < 1 for m in drops) \
+                or list(drops) != sorted(set(drops)):
+            raise ValueError(f"lr_drop: needs increasing positive int epochs, got {self.lr_drop!r}")
+        self.lr_drop = drops
+        if not 0 < self.lr_gamma <= 1:
+            raise ValueError(f"lr_gamma: needs 0 < lr_gamma <= 1, got {self.lr_gamma!r}")
         if self.task not in models.TASKS:
             raise ValueError(f"task: must be one of {models.TASKS}, got {self.task!r}")
         if self.arch not in ARCHS:
@@ -113,11 +129,37 @@ class TrainConfig:
         return self.arch == "octnet"
 
     def resume_key(self) -> dict:
-        """The fields a checkpoint must share to be resumed (all but epochs, max_steps, ckpt_every)."""
+        """The fields a checkpoint must share to be resumed (all but epochs, max_steps, ckpt_every).
+
+        A constant learning rate (``lr_drop == ()``) leaves ``lr_drop``/``lr_gamma`` out, so the
+        key equals that of the runs made before the schedule existed.
+        """
         d = dataclasses.asdict(self)
         for k in ("epochs", "max_steps", "ckpt_every"):
             d.pop(k)
+        if not self.lr_drop:
+            d.pop("lr_drop")
+            d.pop("lr_gamma")
+        else:
+            d["lr_drop"] = list(d["lr_drop"])
         return d
+
+    def lr_at(self, epoch: int) -> float:
+        """Learning rate of epoch ``epoch`` (0-based) under the step decay.
+
+        .. math:: \eta_e = \eta\, \gamma^{|\{m \in \text{lr\_drop} : m \le e\}|}
+
+        Parameters
+        ----------
+        epoch : int
+
+        Returns
+        -------
+        float
+
+        Thesis: §2.3.3 (learning rate annealed at the end of training)
+        """
+        return self.lr * self.lr_gamma ** sum(m <= epoch for m in self.lr_drop)
 
 
 # ----------------------------------------------------------------------------- helpers
@@ -400,6 +442,8 @@ def run(cfg: TrainConfig, train_set, test_set, out_dir: str | os.PathLike | None
     while state["epoch"] < cfg.epochs and not interrupted:
         epoch = state["epoch"]
         order = batch_order(len(train_set), cfg.batch, cfg.seed, epoch)
+        for group in opt.param_groups:           # the step decay, recomputed on resume
+            group["lr"] = cfg.lr_at(epoch)
         model.train()
         bar = None
         if progress and rank == 0:
@@ -447,7 +491,7 @@ def run(cfg: TrainConfig, train_set, test_set, out_dir: str | os.PathLike | None
             te = time.perf_counter()
             outs, ys = predict(model, test_set, cfg)
             ev = metrics(cfg.task, outs, ys)
-            rec = dict(epoch=epoch + 1, train_loss=float(np.mean(losses)), test_loss=ev["loss"],
+            rec = dict(epoch=epoch + 1, lr=cfg.lr_at(epoch), train_loss=float(np.mean(losses)), test_loss=ev["loss"],
                        eval_s=round(time.perf_counter() - te, 2), train_time_s=round(state["train_time_s"], 2))
             rec.update({k: ev[k] for k in ("accuracy", "mean_angle_deg", "median_angle_deg") if k in ev})
             state["history"].append(rec)
@@ -548,6 +592,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--dtype", choices=("float32", "float64"), default="float32")
     p.add_argument("--ckpt-every", type=int, default=50)
     p.add_argument("--max-steps", type=int, default=None, help="stop after this many steps (checkpointed)")
+    p.add_argument("--lr-drop", type=int, nargs="*", default=[],
+                   help="epochs (0-based) from which the learning rate is multiplied by --lr-gamma once more")
+    p.add_argument("--lr-gamma", type=float, default=0.1)
     p.add_argument("--out", required=True, help="folder of the results JSON")
     p.add_argument("--ckpt-dir", default=None, help="checkpoint folder (default: outside git, in the cache)")
     p.add_argument("--threads", type=int, default=1)
@@ -561,7 +608,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         dist.init_process_group("gloo")
     try:
         cfg = TrainConfig(a.task, a.res, a.arch, a.epochs, a.seed, a.batch, a.lr, a.weight_decay, a.dtype,
-                          a.ckpt_every, a.max_steps)
+                          a.ckpt_every, a.max_steps, tuple(a.lr_drop), a.lr_gamma)
         train_set, test_set = datasets(cfg.task, cfg.resolution, progress=not a.no_progress and _dist()[0] == 0)
         run(cfg, train_set, test_set, a.out, a.ckpt_dir, progress=not a.no_progress,
             log=lambda s: print(s, flush=True))
