@@ -8,6 +8,7 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from octree_strategies import random_grid_octree, random_grid_octree_np
+from thesislib import atomic
 from thesislib.octree import reference as R
 
 FIG_4_5 = "1 01010101 00000000 01010001 00000000 01000101 00000000 00010000 00000000 01010000"
@@ -371,7 +372,7 @@ def test_write_oc_is_atomic(tmp_path, monkeypatch):
 
     def boom(*args, **kwargs):
         raise OSError("disk full")
-    monkeypatch.setattr(R.io.os, "replace", boom)
+    monkeypatch.setattr(atomic.os, "replace", boom)  # the write goes through thesislib.atomic
     o2 = random_grid_octree_np(np.random.default_rng(1), (1, 1, 1, 1), 1, 1.0, np.float32)
     with pytest.raises(OSError):
         R.write_oc(o2, path)

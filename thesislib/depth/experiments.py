@@ -30,6 +30,8 @@ from pathlib import Path
 
 import numpy as np
 
+from thesislib.atomic import save_torch, write_json, write_text
+
 __all__ = ["TABLE_3_1", "TABLE_3_2", "TABLE_3_1_ROWS", "TABLE_3_2_ROWS", "export_weights", "evaluate_noisy",
            "evaluate_noise_free", "evaluate_weights", "run_tables", "write_card", "main"]
 
@@ -153,9 +155,7 @@ def export_weights(run_dir, name: str, out_dir=None) -> dict:
            "spec": best["spec"], "scaling": best["scaling"], "epoch": best["epoch"],
            "val": best["val"], "config": best["config"], "history": hist["history"]}
     target = out / f"{name}.pt"
-    tmp = target.with_name(target.name + ".tmp")
-    torch.save(obj, tmp)
-    os.replace(tmp, target)
+    save_torch(obj, target)
     return {"path": str(target), "size": target.stat().st_size, "sha256": _sha256(target),
             "epoch": best["epoch"], "val": best["val"]}
 
@@ -266,11 +266,6 @@ def evaluate_weights(path) -> dict:
             "noise_free": {m: evaluate_noise_free(fn, (f,)) for m, fn in methods.items()}}
 
 
-def _write_json_atomic(obj, path: Path) -> None:
-    from thesislib.depth.train import _atomic_text
-    _atomic_text(json.dumps(obj, indent=1), path)
-
-
 def _row_cfg(base: dict, name: str, kwargs: dict, loss: dict, out: Path) -> dict:
     cfg = copy.deepcopy(base)
     model = {"name": name, **kwargs}
@@ -340,7 +335,7 @@ def run_tables(config, out_json, *, rows: str = "all") -> dict:
                     f"patches of 128^2 from 750 maps); test: noisy Middlebury x{b['factor']}, "
                     f"full size")
     out_json.parent.mkdir(parents=True, exist_ok=True)
-    _write_json_atomic(res, out_json)
+    write_json(out_json, res)
     todo = []
     if rows in ("all", "3.1"):
         todo += [("3.1", lab, n, kw, {"name": "mse"}) for lab, n, kw in TABLE_3_1_ROWS]
@@ -359,7 +354,7 @@ def run_tables(config, out_json, *, rows: str = "all") -> dict:
         if key in done_by_cfg:
             src = done_by_cfg[key]
             res[table][label] = {**res[src[0]][src[1]], "same_as": f"Table {src[0]} {src[1]}"}
-            _write_json_atomic(res, out_json)
+            write_json(out_json, res)
             continue
         done_by_cfg[key] = (table, label)
         t0 = time.time()
@@ -369,7 +364,7 @@ def run_tables(config, out_json, *, rows: str = "all") -> dict:
         res[table][label] = {"val": r["best"], "test": test[cfg["factor"]]["mean"],
                              "params": count_parameters(model), "best_epoch": r["best_epoch"],
                              "seconds": round(time.time() - t0, 1)}
-        _write_json_atomic(res, out_json)
+        write_json(out_json, res)
         print(f"{table} {label}: val MAE {r['best']['MAE']:.3f}, test MAE "
               f"{res[table][label]['test']['MAE']:.3f}", flush=True)
     return res
@@ -446,8 +441,7 @@ def write_card(weights, eval_json, out_md, *, command: str, notes: str = "") -> 
     if notes:
         lines += ["", "## Reduced from the thesis", "", notes.strip()]
     text = "\n".join(lines) + "\n"
-    from thesislib.depth.train import _atomic_text
-    _atomic_text(text, Path(out_md))
+    write_text(out_md, text)
     return text
 
 
@@ -486,11 +480,7 @@ def main(argv=None) -> int:
         print(json.dumps(export_weights(args.run, args.name, args.out), indent=1))
     elif args.cmd == "evaluate":
         res = evaluate_weights(args.weights)
-        out = Path(args.out)
-        out.parent.mkdir(parents=True, exist_ok=True)
-        tmp = out.with_name(out.name + ".tmp")
-        tmp.write_text(json.dumps(res, indent=1))
-        os.replace(tmp, out)
+        write_json(args.out, res)
         for table in ("noisy", "noise_free"):
             for m, r in res[table].items():
                 print(table, m, json.dumps({k: round(x, 3) for k, x in

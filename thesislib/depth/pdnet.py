@@ -40,6 +40,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from thesislib.atomic import save_torch, write_json, write_text
 from thesislib.depth.networks import MSRCNN, bicubic
 from thesislib.variational.nonlocal_grad import half_plane_offsets, nonlocal_weights
 from thesislib.variational.unrolled import UnrolledPrimalDual
@@ -335,16 +336,6 @@ def postprocess_layer(model: str, n: int | None, setting: dict, n_iter: int = 30
     return UnrolledPrimalDual(model, n_iter, lam=setting["lam"], sigma=sigma, tau=tau, **kw)
 
 
-def _atomic_json(obj, path) -> None:
-    import json
-    from pathlib import Path
-
-    from thesislib.depth.train import _atomic_text
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    _atomic_text(json.dumps(obj, indent=1), path)
-
-
 def _val_inputs(cfg: dict):
     """The fixed validation inputs of a training config (the Net's own validation set)."""
     from .patches import load_maps
@@ -459,12 +450,12 @@ def run_table_3_3(config, out_json, *, rows=None, progress: bool = True) -> dict
         row["K"] = {str(k): row["K"][str(k)] for k in ks}
         row["seconds"] = round(time.time() - t0, 1)
         res["rows"][label] = row
-        _atomic_json(res, out_json)
+        write_json(out_json, res)
         if progress:
             print(label, "test MAE", {k: round(v["test"]["mean"]["MAE"], 4)
                                       for k, v in row["K"].items()}, f"{row['seconds']} s",
                   flush=True)
-    _atomic_json(res, out_json)
+    write_json(out_json, res)
     return res
 
 
@@ -668,7 +659,7 @@ def train_pdnet(config, *, resume: bool = True, progress: bool = True,
     from pathlib import Path
 
     from .patches import DepthScaling, load_maps, make_patches
-    from .train import _atomic_save, _atomic_text, _validation_set, loss_fn, resolve_files
+    from .train import _validation_set, loss_fn, resolve_files
     cfg = load_train_config(config)
     tc = cfg["train_cfg"]
     torch.set_num_threads(int(cfg["threads"]))
@@ -701,8 +692,8 @@ def train_pdnet(config, *, resume: bool = True, progress: bool = True,
                                                                    if k != "train_cfg"}}
 
     def save_best(epoch, metrics):
-        _atomic_save({"model": model.state_dict(), "epoch": epoch, "val": metrics, **info},
-                     out / "best.pt")
+        save_torch({"model": model.state_dict(), "epoch": epoch, "val": metrics, **info},
+                   out / "best.pt")
 
     if resume and ck.is_file():
         state = torch.load(ck, map_location="cpu", weights_only=False)
@@ -759,11 +750,10 @@ def train_pdnet(config, *, resume: bool = True, progress: bool = True,
         if metrics["MAE"] < best["metrics"]["MAE"]:
             best = {"epoch": epoch + 1, "metrics": metrics}
             save_best(epoch + 1, metrics)
-        _atomic_save({"model": model.state_dict(), "optimizer": opt.state_dict(),
-                      "epoch": epoch + 1, "history": history, "best": best,
-                      "fingerprint": fingerprint}, ck)
-        _atomic_text(json.dumps({"history": history, "best": best}, indent=1),
-                     out / "history.json")
+        save_torch({"model": model.state_dict(), "optimizer": opt.state_dict(),
+                    "epoch": epoch + 1, "history": history, "best": best,
+                    "fingerprint": fingerprint}, ck)
+        write_json(out / "history.json", {"history": history, "best": best})
         if progress:
             print(json.dumps(row), flush=True)
         if stop_after_epoch is not None and epoch + 1 >= stop_after_epoch:
@@ -884,7 +874,7 @@ def run_table_3_5(configs, out_json, *, progress: bool = True) -> dict:
                 "run": str(c), "params": {"lam": float(p.lam), "sigma": float(p.sigma),
                                           "tau": float(p.tau), "theta": float(p.theta),
                                           "step_condition": model.variational.step_condition()}}
-            _atomic_json(res, out_json)
+            write_json(out_json, res)
             if progress:
                 print(lab, "val MAE", round(res["rows"][lab]["val"]["MAE"], 4), "noisy MAE",
                       round(ev["noisy"]["mean"]["MAE"], 4), "noise-free MAE",
@@ -980,8 +970,7 @@ def write_pdnet_card(weights, table_json, out_md, *, command: str, notes: str = 
     if notes:
         lines += ["", "## Reduced from the thesis", "", notes.strip()]
     text = "\n".join(lines) + "\n"
-    from thesislib.depth.train import _atomic_text
-    _atomic_text(text, Path(out_md))
+    write_text(out_md, text)
     return text
 
 

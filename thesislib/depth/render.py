@@ -76,6 +76,7 @@ from pathlib import Path
 
 import numpy as np
 
+from thesislib.atomic import atomic_path
 from thesislib.depth.scenes import (GENERATOR_VERSIONS, focal_length, mesh_arrays,
                                     random_scene, texture_image)
 
@@ -529,9 +530,7 @@ def sample_path(out: str | os.PathLike, split: str, index: int) -> Path:
 
 def _write_npz_atomic(path: Path, arrays: dict) -> None:
     """Write an uncompressed ``.npz`` with fixed zip timestamps, atomically."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
+    with atomic_path(path) as tmp:
         with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
             for key, value in arrays.items():
                 buf = io.BytesIO()
@@ -539,12 +538,6 @@ def _write_npz_atomic(path: Path, arrays: dict) -> None:
                 info = zipfile.ZipInfo(key + ".npy", date_time=(1980, 1, 1, 0, 0, 0))
                 info.compress_type = zipfile.ZIP_DEFLATED
                 zf.writestr(info, buf.getvalue(), compresslevel=1)
-        with open(tmp, "rb") as fh:
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
 
 
 def render_sample(seed: int, split: str, index: int, height: int, width: int, *,

@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 
+from thesislib.atomic import write_json
 from thesislib.depth.baselines import huber_sr, piecewise_planar_disparity
 
 __all__ = ["tune_huber_sr", "main", "RESULTS_FILE"]
@@ -111,25 +112,6 @@ def _test_scenes(table: str, factor: int) -> list[tuple[str, np.ndarray, np.ndar
         out.append((s.name.split("/")[-1], downsample(t, factor, "nearest"), t,
                     np.asarray(crop_to_multiple(s.valid, factor))))
     return out
-
-
-def _write_json(path: Any, obj: dict) -> None:
-    import json
-    import os
-    import tempfile
-    from pathlib import Path
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as fh:
-            json.dump(obj, fh, indent=1, sort_keys=True)
-            fh.write("\n")
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        os.unlink(tmp)
-        raise
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -233,7 +215,7 @@ def _merge_write(out: Any, res: dict, table: str, key: str, entry: dict) -> dict
                 for k, v in rows.items():
                     res["tables"].setdefault(t, {}).setdefault(k, v)
     res["tables"].setdefault(table, {})[key] = entry
-    _write_json(out, res)
+    write_json(out, res, sort_keys=True)
     return res
 
 

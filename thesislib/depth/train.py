@@ -35,7 +35,6 @@ from __future__ import annotations
 
 import argparse
 import copy
-import io
 import json
 import os
 import sys
@@ -46,6 +45,8 @@ import numpy as np
 import torch
 import torch.distributed as dist
 import torch.nn.functional as F
+
+from thesislib.atomic import save_torch, write_json, write_text
 
 from .metrics import evaluate
 from .thesis_tables import COLUMNS
@@ -239,21 +240,12 @@ def loss_fn(name: str, f: torch.Tensor, t: torch.Tensor, valid: torch.Tensor | N
 
 
 # ------------------------------------------------------------------------------ helpers
-def _atomic_save(obj, path: Path) -> None:
-    buf = io.BytesIO()
-    torch.save(obj, buf)
-    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
-    with open(tmp, "wb") as fh:
-        fh.write(buf.getvalue())
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
+def _atomic_save(obj, path: Path) -> None:  # the guided trainer's import (thesislib.depth.guided)
+    save_torch(obj, path)
 
 
-def _atomic_text(text: str, path: Path) -> None:
-    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
-    tmp.write_text(text)
-    os.replace(tmp, path)
+def _atomic_text(text: str, path: Path) -> None:  # the guided trainer's import
+    write_text(path, text)
 
 
 def _model_spec(cfg: dict) -> dict:
@@ -454,15 +446,14 @@ def train(cfg, *, resume: bool = True, progress: bool = True, stop_after_epoch: 
             key = cfg["val_metric"]
             if best["metrics"] is None or metrics[key] < best["metrics"][key]:
                 best = {"epoch": epoch + 1, "metrics": metrics}
-                _atomic_save({"model": model.state_dict(), "spec": _model_spec(cfg),
-                              "scaling": scaling.to_dict(), "epoch": epoch + 1,
-                              "val": metrics, "config": cfg}, out / "best.pt")
-            _atomic_save({"model": model.state_dict(), "optimizer": opt.state_dict(),
-                          "epoch": epoch + 1, "history": history, "best": best,
-                          "fingerprint": fingerprint, "spec": _model_spec(cfg),
-                          "scaling": scaling.to_dict()}, ck)
-            _atomic_text(json.dumps({"history": history, "best": best}, indent=1),
-                         out / "history.json")
+                save_torch({"model": model.state_dict(), "spec": _model_spec(cfg),
+                            "scaling": scaling.to_dict(), "epoch": epoch + 1,
+                            "val": metrics, "config": cfg}, out / "best.pt")
+            save_torch({"model": model.state_dict(), "optimizer": opt.state_dict(),
+                        "epoch": epoch + 1, "history": history, "best": best,
+                        "fingerprint": fingerprint, "spec": _model_spec(cfg),
+                        "scaling": scaling.to_dict()}, ck)
+            write_json(out / "history.json", {"history": history, "best": best})
             if bar is not None:
                 bar.update(1)
                 bar.write(json.dumps(row))

@@ -6,11 +6,11 @@ int32 prefix_leafs[n_blocks].
 """
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
+
+from thesislib.atomic import write_bytes
 
 from .bits import N_TREE_INTS
 from .container import GridOctree
@@ -51,15 +51,7 @@ def write_oc(o: GridOctree, path) -> None:
     header = np.array([OC_MAGIC, *o.grid, o.channels, o.n_leaves], dtype="<i4")
     payload = b"".join([header.tobytes(), o.trees.astype("<i4").tobytes(),
                         o.data.astype("<f4").tobytes(), o.prefix_leafs.astype("<i4").tobytes()])
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(payload)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    write_bytes(path, payload)
 
 
 def _field(buf: bytes, offset: int, count: int, dtype: str, name: str, path) -> tuple[np.ndarray, int]:
