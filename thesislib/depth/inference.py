@@ -116,9 +116,12 @@ def super_resolve(model, lr, factor: int, guide=None, *, value_range: Any = "aut
         Low-resolution map :math:`s`, finite, in any units.
     factor : {2, 4, 8, 16}
         Up-sampling factor; must be the network's.
-    guide : array_like, shape (factor h, factor w), optional
-        High-resolution guidance image, for models that take one (``model.takes_guide``);
-        the networks and PD-Net of :mod:`thesislib.depth` take none and raise if given one.
+    guide : array_like, shape (factor h, factor w) or (factor h, factor w, 3), optional
+        High-resolution guidance image, aligned with the output, for the guided models
+        (``model.takes_guide``: :mod:`thesislib.depth.guided`, which need it): an intensity
+        image in [0, 1] or an 8-bit grey/colour image (converted by
+        :func:`~thesislib.depth.guided.guide_intensity`).  The unguided networks and PD-Net
+        take none and raise if given one.
     value_range : None, "auto" or (float, float)
         See :func:`input_mapping`.
     pad : int, optional
@@ -137,28 +140,30 @@ def super_resolve(model, lr, factor: int, guide=None, *, value_range: Any = "aut
     ValueError
         If ``lr`` is not 2-D, has non-finite values or is smaller than the network's
         receptive field; if ``factor`` is not 2, 4, 8, 16 or not the network's factor; if a
-        ``guide`` is given to a model that takes none.
+        ``guide`` is given to a model that takes none, or none to a guided model; if the
+        guide's size is not ``factor`` times the size of ``lr`` or its values are not an
+        intensity image.
     TypeError
         If ``model`` is not a Module or a name.
-    NotImplementedError
-        If a ``guide`` is given to a guided model (none is shipped yet).
 
     Thesis: §3.4.1, §3.4.5 (Tables 3.6, 3.7)
     """
     import torch
 
     from .._validate import check_int
-    from .networks import _check_factor, receptive_field
+    from .networks import _SRNet, _check_factor, receptive_field
     if isinstance(model, str):
         model = pretrained(model)
     if not isinstance(model, torch.nn.Module):
         raise TypeError(f"super_resolve: model must be a torch.nn.Module or a pretrained name, "
                         f"got {type(model).__name__}")
-    if guide is not None and not getattr(model, "takes_guide", False):
+    takes_guide = bool(getattr(model, "takes_guide", False))
+    if guide is not None and not takes_guide:
         raise ValueError(f"super_resolve: {type(model).__name__} takes no guidance image "
                          f"(guide=...); give guide=None or a guided model")
-    if guide is not None:  # no guided model is shipped yet; never ignore a guide silently
-        raise NotImplementedError("super_resolve: guided models are not implemented yet")
+    if guide is None and takes_guide:
+        raise ValueError(f"super_resolve: {type(model).__name__} is a guided model and needs "
+                         f"guide=<high-resolution intensity image of shape (factor h, factor w)>")
     factor = _check_factor(factor, "super_resolve")
     net_factor = getattr(model, "factor", factor)
     if net_factor != factor:
@@ -170,17 +175,26 @@ def super_resolve(model, lr, factor: int, guide=None, *, value_range: Any = "aut
     if not np.all(np.isfinite(s)):
         raise ValueError(f"super_resolve: lr must be finite, got {int((~np.isfinite(s)).sum())} "
                          f"non-finite value(s)")
-    rf = receptive_field(getattr(model, "net", model))  # PD-Net: its network's field
+    core = model  # PD-Net: its network; guided PD-Net: its guided network's depth part
+    while not isinstance(core, _SRNet) and isinstance(getattr(core, "net", None), torch.nn.Module):
+        core = core.net
+    rf = receptive_field(core)
     if min(s.shape) < rf:
         raise ValueError(f"super_resolve: lr of shape {s.shape} is smaller than the network's "
                          f"receptive field ({rf} x {rf} input pixels); give at least {rf} "
                          f"pixels on each side")
+    gi = None
+    if takes_guide:
+        from .guided import check_guide
+        gi = check_guide(guide, (factor * s.shape[0], factor * s.shape[1]), "super_resolve")
     if pad is None:
         pad = rf
     pad = min(check_int(pad, "pad", "super_resolve", minimum=0), min(s.shape) - 1)
     scaling = getattr(model, "scaling", DEFAULT_SCALING)
     a, b = input_mapping(s, scaling, value_range)
     x = scaling.to_net(np.pad(a * s + b, pad, mode="symmetric"))
+    if gi is not None:  # the same mirror padding at the output resolution: still aligned
+        gi = np.pad(gi, pad * factor, mode="symmetric")
     was_training = model.training
     model.eval()
     syms = [(t, k) for t in (False, True) for k in range(4)] if ensemble else [(False, 0)]
@@ -190,7 +204,12 @@ def super_resolve(model, lr, factor: int, guide=None, *, value_range: Any = "aut
             acc = 0.0
             for transpose, k in syms:
                 xi = np.rot90(x.T if transpose else x, k)
-                yi = model(torch.from_numpy(np.ascontiguousarray(xi)[None, None]).to(dtype))
+                xt = torch.from_numpy(np.ascontiguousarray(xi)[None, None]).to(dtype)
+                if gi is None:
+                    yi = model(xt)
+                else:
+                    g = np.rot90(gi.T if transpose else gi, k)
+                    yi = model(xt, torch.from_numpy(np.ascontiguousarray(g)[None, None]).to(dtype))
                 yi = np.rot90(yi[0, 0].double().numpy(), -k)
                 acc = acc + (yi.T if transpose else yi)
             y = acc / len(syms)
@@ -238,6 +257,10 @@ def load_model(path: str | os.PathLike):
     if state["spec"].get("name") == "PDNet":  # a network + unrolled NLHuber_7 (§3.4.4)
         from .pdnet import load_pdnet
         return load_pdnet(p)
+    from .guided import GUIDED
+    if state["spec"].get("name") in GUIDED:  # guided networks / guided PD-Net (§3.4.6)
+        from .guided import load_guided
+        return load_guided(p)
     spec = dict(state["spec"])
     name, factor = spec.pop("name"), spec.pop("factor")
     model = build_network(name, factor, **spec)

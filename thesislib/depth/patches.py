@@ -217,7 +217,8 @@ def _check_mix(mix) -> tuple[list[dict], np.ndarray]:
 
 
 def make_patches(maps, indices, *, epoch: int, seed: int, factor: int, per_map: int = 4,
-                 size: int = 128, degradations=BENCHMARK_DEGRADATION, quantize: bool = True):
+                 size: int = 128, degradations=BENCHMARK_DEGRADATION, quantize: bool = True,
+                 guides=None):
     """Cut and degrade the training pairs with the given indices.
 
     Patch :math:`i` comes from map :math:`m = \\lfloor i / \\text{per\\_map} \\rfloor` at a random
@@ -253,6 +254,9 @@ def make_patches(maps, indices, *, epoch: int, seed: int, factor: int, per_map: 
         proportional to ``weight`` (default: the benchmark's, always).
     quantize : bool
         Round the input to integers, as the benchmark's 8-bit files.
+    guides : list of ndarray, optional
+        One high-resolution guidance image per map (the renders' ``intensity``, shape of the
+        map); the same crop and symmetry is cut from it (guided SR, §3.4.6).
 
     Returns
     -------
@@ -261,6 +265,8 @@ def make_patches(maps, indices, *, epoch: int, seed: int, factor: int, per_map: 
     hr : ndarray, float32, (N, 1, size, size)
         Targets :math:`t_i` in data units.
     valid : ndarray, bool, (N, 1, size, size)
+    guide : ndarray, float32, (N, 1, size, size)
+        Only when ``guides`` is given: the guidance patches, aligned with ``hr``.
 
     Raises
     ------
@@ -278,7 +284,11 @@ def make_patches(maps, indices, *, epoch: int, seed: int, factor: int, per_map: 
     indices = [int(i) for i in indices]
     if any(not 0 <= i < n for i in indices):
         raise ValueError(f"make_patches: indices must be in [0, {n}), got {indices}")
-    lrs, hrs, vals = [], [], []
+    if guides is not None and (len(guides) != len(maps) or any(
+            np.shape(gd) != np.shape(d) for gd, (d, _) in zip(guides, maps))):
+        raise ValueError("make_patches: guides must hold one image per map, each of the map's "
+                         "shape")
+    lrs, hrs, vals, gds = [], [], [], []
     for i in indices:
         d, v = maps[i // per_map]
         H, W = d.shape
@@ -289,13 +299,19 @@ def make_patches(maps, indices, *, epoch: int, seed: int, factor: int, per_map: 
         r, c = int(g.integers(0, H - size + 1)), int(g.integers(0, W - size + 1))
         t = d[r:r + size, c:c + size].astype(np.float64)
         m = v[r:r + size, c:c + size]
+        gp = None if guides is None else np.asarray(guides[i // per_map])[r:r + size, c:c + size]
         sym = int(g.integers(0, 8))
         if sym & 1:
             t, m = t[:, ::-1], m[:, ::-1]
+            gp = None if gp is None else gp[:, ::-1]
         if sym & 2:
             t, m = t[::-1], m[::-1]
+            gp = None if gp is None else gp[::-1]
         if sym & 4:
             t, m = t.T, m.T
+            gp = None if gp is None else gp.T
+        if gp is not None:
+            gds.append(np.ascontiguousarray(gp, dtype=np.float32))
         if not m.all():
             t = _fill_invalid(t, m)
         deg = mix[min(int(np.searchsorted(cum, g.random(), side="right")), len(mix) - 1)]
@@ -306,8 +322,10 @@ def make_patches(maps, indices, *, epoch: int, seed: int, factor: int, per_map: 
         vals.append(np.ascontiguousarray(m))
     if not indices:
         e = np.zeros((0, 1, size // factor, size // factor), np.float32)
-        return e, np.zeros((0, 1, size, size), np.float32), np.zeros((0, 1, size, size), bool)
-    return (np.stack(lrs)[:, None], np.stack(hrs)[:, None], np.stack(vals)[:, None])
+        out = (e, np.zeros((0, 1, size, size), np.float32), np.zeros((0, 1, size, size), bool))
+        return out if guides is None else out + (np.zeros((0, 1, size, size), np.float32),)
+    out = (np.stack(lrs)[:, None], np.stack(hrs)[:, None], np.stack(vals)[:, None])
+    return out if guides is None else out + (np.stack(gds)[:, None],)
 
 
 def _fill_invalid(t: np.ndarray, m: np.ndarray) -> np.ndarray:

@@ -1,0 +1,260 @@
+"""Guided SR (§3.4.6): Guided Stage/Inverse Net, guided weights (Eq. 3.31), guided PD-Net, training."""
+import numpy as np
+import pytest
+import torch
+
+from thesislib.depth import guided, inference
+from thesislib.depth.guided import (GuidedInverseNet, GuidedPDNet, GuidedStageNet, check_guide,
+                                    from_unguided, guide_intensity, guided_parameter_count,
+                                    guided_weights)
+from thesislib.depth.networks import MSRCNN, bicubic, count_parameters
+from thesislib.variational.nonlocal_grad import half_plane_offsets
+
+ARCH = [(GuidedStageNet, 0), (GuidedStageNet, 3), (GuidedInverseNet, 1), (GuidedInverseNet, 3),
+        (GuidedInverseNet, 5)]
+
+
+@pytest.mark.parametrize("cls,n", ARCH)
+@pytest.mark.parametrize("factor", [2, 4, 8, 16])
+def test_shapes_and_documented_parameter_counts(cls, n, factor):
+    torch.manual_seed(0)
+    m = cls(n, factor, n=1, width=8, guide_width=4, local_mean=0)
+    assert count_parameters(m) == guided_parameter_count(cls.name, n, factor, n=1, width=8,
+                                                         guide_width=4)
+    x, g = torch.randn(2, 1, 5, 6), torch.rand(2, 1, 5 * factor, 6 * factor)
+    assert m(x, g).shape == (2, 1, 5 * factor, 6 * factor)
+
+
+def test_parameter_count_of_the_shipped_widths():
+    # P(MSRCNN(5,d,r), x4, w = 32) = 118,113 (the formula of networks.MSRCNN); +9 for GSN(0)
+    p = count_parameters(MSRCNN(5, "d", True, 4, 32))
+    assert count_parameters(GuidedStageNet(0, 4)) == p + 9
+    c, w = 16, 32
+    assert count_parameters(GuidedInverseNet(3, 4)) == p + 10 * c + 8 * (9 * c * c + c) \
+        + 9 * c * w * 2 + 9 * c
+
+
+@pytest.mark.parametrize("cls,n", ARCH)
+def test_zero_last_layer_returns_bicubic_and_zero_fusion_returns_the_net(cls, n):
+    torch.manual_seed(1)
+    m = cls(n, 4, n=1, width=8, guide_width=4, local_mean=0)
+    x, g = torch.randn(1, 1, 6, 7), torch.rand(1, 1, 24, 28)
+    with torch.no_grad():
+        for conv in (m.net.head, m.guide_head):
+            conv.weight.zero_()
+        m.net.head.bias.zero_()
+        assert torch.allclose(m(x, g), bicubic(x, 4), atol=1e-6)
+    net = MSRCNN(1, "d", True, 4, 8)
+    torch.manual_seed(2)
+    for p in m.parameters():  # random guidance weights, then from_unguided zeroes the fusion
+        torch.nn.init.normal_(p, std=0.1)
+    from_unguided(m, net)
+    with torch.no_grad():
+        assert torch.allclose(m(x, g), net(x), atol=1e-6)
+        # ... and the guide then changes the output only through the (now trainable) fusion
+        next(c for c in m.modules() if isinstance(c, torch.nn.Conv2d) and c.bias is None
+             ).weight.normal_()
+        assert not torch.allclose(m(x, g), net(x), atol=1e-3)
+
+
+def test_inverse_net_uses_the_guide_at_every_resolution():
+    """The gradient w.r.t. the guide flows through each fusion convolution (not only the head)."""
+    torch.manual_seed(3)
+    m = GuidedInverseNet(1, 4, n=1, width=8, guide_width=4, local_mean=0)
+    x, g = torch.randn(1, 1, 6, 6), torch.rand(1, 1, 24, 24, requires_grad=True)
+    G = m.pyramid(g)
+    assert [t.shape[-1] for t in G] == [6, 12, 24]
+    for k, conv in enumerate(m.fuse):
+        with torch.no_grad():
+            for c in m.fuse:
+                c.weight.zero_()
+            conv.weight.normal_()
+        m.guide_head.weight.data.zero_()
+        (gr,) = torch.autograd.grad(m(x, g).sum(), g)
+        assert gr.abs().sum() > 0, k
+
+
+def test_guide_intensity_and_check_guide():
+    rgb = np.zeros((4, 5, 3), np.uint8)
+    rgb[..., 1] = 255
+    assert np.allclose(guide_intensity(rgb), 0.7152)
+    assert np.allclose(guide_intensity(np.full((3, 3), 51, np.uint8)), 0.2)
+    g = np.random.default_rng(0).uniform(0, 1, (8, 10))
+    assert np.array_equal(check_guide(g, (8, 10), "f"), g)
+    with pytest.raises(ValueError, match=r"high-resolution size \(8, 12\)"):
+        check_guide(g, (8, 12), "f")
+    with pytest.raises(ValueError, match=r"\[0, 1\]"):
+        guide_intensity(g * 255.0)
+    with pytest.raises(ValueError, match="shape"):
+        guide_intensity(np.zeros((2, 3, 2)))
+
+
+def test_guided_weights_follow_eq_3_31():
+    torch.manual_seed(4)
+    n = 3
+    m = len(half_plane_offsets(n))
+    fr = torch.randn(2, m, 6, 7)
+    g = torch.rand(2, 1, 6, 7)
+    w = guided_weights(fr, g, n, sigma_c=0.5, sigma_g=0.1)
+    # an independent loop over the edges
+    ref = torch.empty_like(w)
+    for k, (di, dj) in enumerate(half_plane_offsets(n)):
+        d = torch.zeros(2, 6, 7)
+        for i in range(6):
+            for j in range(7):
+                if 0 <= i + di < 6 and 0 <= j + dj < 7:
+                    d[:, i, j] = g[:, 0, i + di, j + dj] - g[:, 0, i, j]
+        ref[:, k] = torch.exp(-fr[:, k].abs() / 0.5) * torch.exp(-d.abs() / 0.1)
+    assert torch.allclose(w, ref, atol=1e-6)
+    assert (w > 0).all() and (w <= 1).all()
+    assert torch.allclose(guided_weights(None, torch.ones(1, 6, 7), n, sigma_g=0.1),
+                          torch.ones(1, m, 6, 7))
+    with pytest.raises(ValueError):
+        guided_weights(None, g, n)
+    with pytest.raises(ValueError, match="sigma"):
+        guided_weights(fr, g, n, sigma_c=0.0)
+
+
+def test_guided_pdnet_untrained_is_net_plus_guided_pd_and_large_lambda_is_the_net():
+    torch.manual_seed(5)
+    net = GuidedInverseNet(1, 2, n=1, width=8, guide_width=4, local_mean=0)
+    pd = GuidedPDNet(net, n_iter=3, lam=50.0, sigma=0.1, tau=0.1, sigma_g=0.2)
+    x, g = torch.randn(1, 1, 8, 8), torch.rand(1, 1, 16, 16)
+    fd, w = pd.estimate(x, g)
+    assert torch.allclose(w, guided_weights(None, g, 7, sigma_g=0.2))
+    assert torch.allclose(pd(x, g), pd.variational(fd, w), atol=1e-6)
+    big = GuidedPDNet(net, n_iter=3, lam=1e9, sigma=0.1, tau=0.1)
+    with torch.no_grad():
+        assert torch.allclose(big(x, g), net(x, g), atol=1e-4)
+    with pytest.raises(TypeError, match="GuidedStageNet"):
+        GuidedPDNet(MSRCNN(1, "d", True, 2, 4))
+    with pytest.raises(ValueError, match="sigma_g"):
+        GuidedPDNet(net, sigma_g=-1.0)
+
+
+def test_bad_guide_tensors_and_n():
+    m = GuidedStageNet(0, 2, n=1, width=4, guide_width=2, local_mean=0)
+    x = torch.randn(1, 1, 5, 5)
+    with pytest.raises(ValueError, match=r"\(1, 1, 10, 10\)"):
+        m(x, torch.rand(1, 1, 10, 12))
+    with pytest.raises(TypeError, match="guide"):
+        m(x, np.zeros((1, 1, 10, 10)))
+    with pytest.raises(ValueError, match="n_guide"):
+        GuidedInverseNet(0, 2)
+    with pytest.raises(ValueError, match="n_guide"):
+        GuidedStageNet(-1, 2)
+
+
+# --------------------------------------------------------------------------- training, API
+
+def _tiny(tmp_path, out="run", epochs=2, pd=None, init=None, name="GuidedInverseNet"):
+    rng = np.random.default_rng(0)
+    files = []
+    for i in range(3):
+        yy, xx = np.mgrid[:80, :80]
+        edge = xx > 30 + 10 * i
+        d = 100.0 + 40.0 * edge + 0.2 * yy + rng.normal(0, 0.1, (80, 80))
+        f = tmp_path / f"m{i}.npz"
+        np.savez(f, depth=d, disparity=d, valid=np.ones_like(d, bool),
+                 intensity=(0.3 + 0.4 * edge).astype(np.float32))
+        files.append(str(f))
+    ck = tmp_path / "net.pt"
+    if not ck.is_file():
+        torch.manual_seed(0)
+        net = MSRCNN(1, "d", residual=True, factor=2, width=4)
+        torch.save({"model": net.state_dict(), "spec": {"name": "MSRCNN", "n": 1, "up": "d",
+                    "residual": True, "width": 4, "factor": 2},
+                    "scaling": {"offset": 145.0, "scale": 25.0, "train_range": [70.0, 220.0]}},
+                   ck)
+    base = {"model": {"name": "MSRCNN", "n": 1, "up": "d", "residual": True, "width": 4},
+            "factor": 2, "train": files[:2], "val": files[2:],
+            "loss": {"name": "huber", "eps": 0.04},
+            "degradations": [{"method": "bicubic", "noise": None, "weight": 1.0}],
+            "val_degradation": {"method": "bicubic", "noise": None},
+            "scaling": {"offset": 145.0, "scale": 25.0, "train_range": [70.0, 220.0]},
+            "out_dir": str(tmp_path / "unused")}
+    return {"base": base, "init": str(init or ck), "batch_size": 2, "epochs": epochs,
+            "model": {"name": name, "n_guide": 1, "guide_width": 2},
+            "patches_per_map": 2, "patch_size": 32, "val_size": 64, "pd": pd,
+            "out_dir": str(tmp_path / out)}
+
+
+def test_guided_patches_are_aligned_with_the_depth_patches():
+    from thesislib.depth.patches import make_patches
+    rng = np.random.default_rng(1)
+    d = rng.uniform(80, 200, (40, 50)).astype(np.float32)
+    maps = [(d, np.ones_like(d, bool))]
+    plain = make_patches(maps, range(4), epoch=0, seed=3, factor=2, per_map=4, size=16,
+                         degradations=[{"method": "bicubic", "noise": None}])
+    lr, hr, va, gd = make_patches(maps, range(4), epoch=0, seed=3, factor=2, per_map=4,
+                                  size=16, degradations=[{"method": "bicubic", "noise": None}],
+                                  guides=[d / 255.0])
+    assert all(np.array_equal(a, b) for a, b in zip(plain, (lr, hr, va)))  # same draws
+    assert np.allclose(gd, hr / 255.0)  # the guide patch is cut like the target
+    with pytest.raises(ValueError, match="guides"):
+        make_patches(maps, [0], epoch=0, seed=0, factor=2, size=16, guides=[d[:10]])
+
+
+def test_training_resumes_and_the_checkpoint_goes_through_super_resolve(tmp_path):
+    full = guided.train_guided(_tiny(tmp_path, out="a"), progress=False)
+    guided.train_guided(_tiny(tmp_path, out="b"), progress=False, stop_after_epoch=1)
+    again = guided.train_guided(_tiny(tmp_path, out="b"), progress=False)
+    assert [r["epoch"] for r in again["history"]] == [0, 1, 2]
+    a = torch.load(tmp_path / "a" / "last.pt", weights_only=False)["model"]
+    b = torch.load(tmp_path / "b" / "last.pt", weights_only=False)["model"]
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    # epoch 0 = the unguided Net exactly (zero fusion)
+    h = full["history"]
+    assert h[0]["steps"] == 0 and full["best"]["MAE"] == min(r["val_MAE"] for r in h)
+    model = inference.load_model(tmp_path / "a" / "best.pt")
+    assert isinstance(model, GuidedInverseNet) and model.takes_guide
+    lr = np.random.default_rng(1).uniform(90, 160, (23, 31))
+    g = np.random.default_rng(2).uniform(0, 1, (46, 62))
+    y = inference.super_resolve(model, lr, 2, guide=g)
+    assert y.shape == (46, 62) and np.isfinite(y).all()
+    ye = inference.super_resolve(model, lr, 2, guide=(g * 255).astype(np.uint8), ensemble=True)
+    assert ye.shape == (46, 62)
+    with pytest.raises(ValueError, match=r"guide must have the high-resolution size \(46, 62\)"):
+        inference.super_resolve(model, lr, 2, guide=g[:, :60])
+    with pytest.raises(ValueError, match="needs"):
+        inference.super_resolve(model, lr, 2)
+    # guided PD-Net* from the guided checkpoint, one epoch, and through the API
+    pd = {"n_iter": 2, "variational": {"lam": 50.0, "eps": 0.01, "ratio": 10.0},
+          "sigma_g": 0.2}
+    res = guided.train_guided(_tiny(tmp_path, out="pd", epochs=1, pd=pd,
+                                    init=tmp_path / "a" / "best.pt"), progress=False)
+    assert res["history"][1]["step_condition"] > 0
+    pdm = inference.load_model(tmp_path / "pd" / "last.pt" if False else tmp_path / "pd" / "best.pt")
+    assert isinstance(pdm, GuidedPDNet)
+    assert inference.super_resolve(pdm, lr, 2, guide=g).shape == (46, 62)
+
+
+def test_bad_config(tmp_path):
+    cfg = _tiny(tmp_path)
+    for bad, match in ((("lr_new", 0.0), "lr_new"), (("epoch", 3), "unknown"),
+                       (("out_dir", None), "out_dir"),
+                       (("model", {"name": "MSRCNN", "n_guide": 1}), "model.name")):
+        with pytest.raises(ValueError, match=match):
+            guided.load_guided_config({**cfg, bad[0]: bad[1]})
+    with pytest.raises(ValueError, match="guided checkpoint"):
+        guided.load_guided(tmp_path / "net.pt")
+
+
+@pytest.mark.parametrize("cls,n", [(GuidedStageNet, 3), (GuidedInverseNet, 3)])
+def test_from_the_shipped_net_reproduces_it_through_super_resolve(cls, n):
+    """Fine-tuning starts at the shipped Net: same output for any guide, documented size."""
+    net = inference.pretrained("net-x4")
+    model = from_unguided(cls(n, 4), net).eval()
+    assert count_parameters(model) == guided_parameter_count(cls.name, n, 4)
+    rng = np.random.default_rng(7)
+    lr = rng.uniform(80, 200, (30, 34))
+    g = rng.uniform(0, 1, (120, 136))
+    a = inference.super_resolve(net, lr, 4)
+    b = inference.super_resolve(model, lr, 4, guide=g)
+    assert np.abs(a - b).max() < 1e-9
+    with pytest.raises(ValueError, match="misaligned"):
+        inference.super_resolve(model, lr, 4, guide=g[:, 4:])
+    with pytest.raises(ValueError, match="takes no guidance"):
+        inference.super_resolve(net, lr, 4, guide=g)
+    with pytest.raises(ValueError, match="same shape|does not match"):
+        from_unguided(cls(n, 4, width=16), net)
