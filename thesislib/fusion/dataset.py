@@ -38,7 +38,6 @@ import argparse
 import hashlib
 import os
 import sys
-import tempfile
 import time
 from pathlib import Path
 from typing import Sequence
@@ -53,7 +52,7 @@ from thesislib.fusion import views as _views
 
 __all__ = ["CODE_VERSION", "MAX_VIEWS", "UNSEEN_CLASSES", "SEEN_CLASSES", "default_root",
            "sample_seed", "sample_path", "build_sample", "load_sample", "octree_to_dict",
-           "octree_from_dict", "build", "list_samples", "FusionSamples", "main"]
+           "octree_from_dict", "RESUME_KEYS", "build", "list_samples", "FusionSamples", "main"]
 
 CODE_VERSION = "fusion-v1"
 
@@ -233,16 +232,31 @@ def build_sample(mesh, *, name: str, cls: str = "", split: str = "", sha256: str
 
 
 def _save_atomic(obj, path: Path) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-", suffix=".pt")
-    os.close(fd)
+    """``torch.save`` into memory, then an atomic write: the bytes depend only on ``obj``.
+
+    (``torch.save`` to a path names the zip archive's folder after the file, so saving to a
+    random temporary name and renaming gave different bytes for the same sample.)
+    """
+    from thesislib.octree.train import _torch_bytes, atomic_write_bytes
+
+    atomic_write_bytes(path, _torch_bytes(obj))
+
+
+#: Settings of ``meta`` that a resumed build must share with the files already there.
+RESUME_KEYS = ("code_version", "seed", "n_views", "sigma", "resolutions", "n_gt_views", "gt_image_scale")
+
+
+def _check_existing(path: Path, want: dict) -> None:
+    """Raise if an existing dataset file was built with other settings (a resume must not mix them)."""
     try:
-        torch.save(obj, tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+        meta = torch.load(path, map_location="cpu", weights_only=True, mmap=True)["meta"]
+    except Exception as exc:  # noqa: BLE001 - any unreadable file is reported the same way
+        raise ValueError(f"root: existing dataset file {path} cannot be read ({exc}); delete it to rebuild") from exc
+    diff = {k: (meta.get(k), v) for k, v in want.items() if meta.get(k) != v}
+    if diff:
+        raise ValueError(f"root: existing dataset file {path} was built with other settings "
+                         + ", ".join(f"{k}={a!r} (now {b!r})" for k, (a, b) in diff.items())
+                         + "; use another --out or delete the folder")
 
 
 def load_sample(path) -> dict:
@@ -297,7 +311,8 @@ def list_samples(root=None, split: str = "train", classes: Sequence[str] | None 
     out = []
     for cls_dir in sorted(p for p in folder.iterdir() if p.is_dir()):
         if classes is None or cls_dir.name in classes:
-            out.extend(sorted(cls_dir.glob("*.pt")))
+            # hidden names are temporary files of an interrupted write (pathlib's glob lists them)
+            out.extend(sorted(p for p in cls_dir.glob("*.pt") if not p.name.startswith(".")))
     return out
 
 
@@ -331,7 +346,14 @@ def build(classes: Sequence[str], n_train: int, n_test: int, resolutions: Sequen
     Raises
     ------
     ValueError
-        If a class is unknown or a count negative.
+        If a class is unknown or a count negative, or a file already under ``root`` was built
+        with other settings (:data:`RESUME_KEYS`) or cannot be read.
+
+    Notes
+    -----
+    Resuming: files are written whole (``os.replace``) and their bytes depend only on the
+    settings and the shape, so an interrupted run restarted with the same arguments ends with
+    the files an uninterrupted run writes; temporary files a killed run leaves are ignored.
 
     Thesis: §4.4.4.4 (100/5/20 samples per category in the thesis; fewer here)
     """
@@ -344,11 +366,17 @@ def build(classes: Sequence[str], n_train: int, n_test: int, resolutions: Sequen
     for c in classes:
         if c not in modelnet.CLASSES:
             raise ValueError(f"classes: {c!r} is not a ModelNet10 class {modelnet.CLASSES}")
+    want = {"code_version": CODE_VERSION, "seed": int(seed), "n_views": int(n_views), "sigma": float(sigma),
+            "resolutions": sorted({_grid.check_resolution(r, "resolutions") for r in resolutions}),
+            "n_gt_views": _views.N_GT_VIEWS, "gt_image_scale": _ev.GT_IMAGE_SCALE}
     todo = []
     for split, n in (("train", n_train), ("test", n_test)):
         for c in classes:
             for sh in modelnet.shapes(split, classes=[c])[:n]:
-                if not sample_path(root, split, c, sh.name).is_file():
+                p = sample_path(root, split, c, sh.name)
+                if p.is_file():
+                    _check_existing(p, want)
+                else:
                     todo.append((split, sh))
     from tqdm import tqdm
 

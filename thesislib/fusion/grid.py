@@ -277,8 +277,9 @@ def normalize_mesh(mesh: trimesh.Trimesh, padding: float = PADDING, rotation=Non
         Any pose and scale.
     padding : float
         :math:`p \\in [0, 1/2)`, free margin per side as a fraction of :math:`L`.
-    rotation : ndarray (3, 3), optional
-        Rotation :math:`Q` applied first (identity by default).
+    rotation : ndarray (3, 3) or quaternion (4,), optional
+        Rotation :math:`Q` applied first (identity by default); checked as in
+        :func:`thesislib.octree.modelnet.voxelize`.
 
     Returns
     -------
@@ -299,24 +300,12 @@ def normalize_mesh(mesh: trimesh.Trimesh, padding: float = PADDING, rotation=Non
         raise TypeError(f"mesh: needs a trimesh.Trimesh, got {type(mesh).__name__}")
     if not (isinstance(padding, (int, float, np.floating)) and 0 <= padding < 0.5):
         raise ValueError(f"padding: needs a number in [0, 0.5), got {padding!r}")
-    faces = np.asarray(mesh.faces, dtype=np.int64)
-    verts = np.asarray(mesh.vertices, dtype=np.float64)
-    if faces.size == 0 or verts.size == 0:
-        raise ValueError("mesh: has no triangles")
-    used, inverse = np.unique(faces.ravel(), return_inverse=True)
-    verts = verts[used]
-    if not np.isfinite(verts).all():
-        raise ValueError("mesh: has non-finite vertex coordinates")
-    if rotation is not None:
-        r = np.asarray(rotation, dtype=np.float64)
-        if r.shape != (3, 3) or not np.allclose(r @ r.T, np.eye(3), atol=1e-6) \
-                or not np.linalg.det(r) > 0:
-            raise ValueError(f"rotation: needs a 3x3 rotation matrix, got {r.tolist()}")
-        verts = verts @ r.T
+    # referenced vertices, rotated, checked: the same preparation as the ModelNet voxelizer
+    from thesislib.octree.modelnet import _prepared
+
+    prepared = _prepared(mesh, rotation)
+    verts = np.asarray(prepared.vertices, dtype=np.float64)
     lo, hi = verts.min(axis=0), verts.max(axis=0)
-    extent = float((hi - lo).max())
-    if not extent > 0:
-        raise ValueError("mesh: is degenerate (all vertices coincide)")
-    scale = (1.0 - 2.0 * padding) * CUBE_SIDE / extent
+    scale = (1.0 - 2.0 * padding) * CUBE_SIDE / float((hi - lo).max())
     verts = (verts - (lo + hi) / 2) * scale
-    return trimesh.Trimesh(vertices=verts, faces=inverse.reshape(-1, 3), process=False)
+    return trimesh.Trimesh(vertices=verts, faces=np.asarray(prepared.faces), process=False)
