@@ -278,6 +278,9 @@ def evaluate_mesh(mesh: trimesh.Trimesh, method: str, resolution: int = 64, n_vi
     """
     fn = get_method(method)
     r = _grid.check_resolution(resolution)
+    if isinstance(sigma, bool) or not isinstance(sigma, (int, float, np.floating, np.integer)) \
+            or not np.isfinite(sigma) or sigma < 0:
+        raise ValueError(f"sigma: needs a finite noise level >= 0, got {sigma!r}")   # before any rendering
     world = _grid.normalize_mesh(mesh, rotation=rotation)
     idx, cams = input_cameras(n_views, seed)
     clean = _views.render_depths(world, cams)
