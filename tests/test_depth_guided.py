@@ -258,3 +258,35 @@ def test_from_the_shipped_net_reproduces_it_through_super_resolve(cls, n):
         inference.super_resolve(net, lr, 4, guide=g)
     with pytest.raises(ValueError, match="same shape|does not match"):
         from_unguided(cls(n, 4, width=16), net)
+
+
+def test_lr_net_zero_freezes_the_depth_part_and_trains_only_the_guide(tmp_path):
+    cfg = {**_tiny(tmp_path, out="frozen", epochs=1), "lr_net": 0}
+    guided.train_guided(cfg, progress=False)
+    init = torch.load(tmp_path / "net.pt", weights_only=False)["model"]
+    last = torch.load(tmp_path / "frozen" / "last.pt", weights_only=False)["model"]
+    assert all(torch.equal(last[f"net.{k}"], v) for k, v in init.items())
+    fusion = [k for k in last if k.startswith(("fuse.", "guide_head."))]
+    assert fusion and all(last[k].abs().sum() > 0 for k in fusion)  # moved away from zero
+    with pytest.raises(ValueError, match="lr_net"):
+        guided.load_guided_config({**cfg, "lr_net": -1e-4})
+
+
+def test_tables_and_card_of_a_finished_run(tmp_path):
+    """The results file holds the Net (epoch 0, measured the same way) and the guided row."""
+    cfg = _tiny(tmp_path, out="t", epochs=1)
+    guided.train_guided(cfg, progress=False)
+    out = tmp_path / "guided.json"
+    res = guided.run_guided_tables({"Net*": cfg}, out, progress=False, scenes=("books",))
+    assert set(res["rows"]) == {"Net", "Net*"} and res["factor"] == 2
+    hist = guided.train_guided(cfg, progress=False)["history"]  # finished: nothing to do
+    assert res["rows"]["Net"]["val"]["MAE"] == hist[0]["val_MAE"]
+    assert res["rows"]["Net*"]["val"]["MAE"] == min(r["val_MAE"] for r in hist)
+    assert set(res["rows"]["Net*"]["test"]["scenes"]) == {"books"}
+    assert res["rows"]["Net*"]["params"] == guided_parameter_count(
+        "GuidedInverseNet", 1, 2, n=1, width=4, guide_width=2)
+    from thesislib.depth.experiments import export_weights
+    w = export_weights(tmp_path / "t", "g", tmp_path / "w")["path"]
+    text = guided.write_guided_card(w, out, tmp_path / "g.md", command="cmd", notes="small")
+    assert "| Net* (ours) | noisy Middlebury |" in text and "epochs run: 1" in text
+    assert (tmp_path / "g.md").read_text() == text

@@ -62,7 +62,7 @@ __all__ = ["GUIDED", "guide_intensity", "check_guide", "GuidedStageNet", "Guided
            "GuidedPDNet", "guided_weights", "from_unguided", "guided_parameter_count",
            "THESIS_TABLE_3_9", "THESIS_TABLE_3_10", "GUIDED_TRAIN_DEFAULTS",
            "load_guided_config", "build_guided", "train_guided", "load_guided",
-           "evaluate_guided", "run_guided_tables", "main"]
+           "evaluate_guided", "run_guided_tables", "write_guided_card", "main"]
 
 
 # ------------------------------------------------------------------------------------------
@@ -611,7 +611,7 @@ GUIDED_TRAIN_DEFAULTS: dict = {
     "init": "net-x4",      # unguided Net (PRETRAINED name) or a guided checkpoint path
     "model": {"name": "GuidedInverseNet", "n_guide": 3, "guide_width": 16},
     "pd": None,            # {"n_iter", "variational": {lam, eps, ratio, theta}, "sigma_c", "sigma_g"}
-    "lr_net": 1e-4,        # the depth part (pre-trained)
+    "lr_net": 1e-4,        # the depth part (pre-trained); 0 freezes it
     "lr_new": 1e-3,        # guidance network, fusion convolutions, weight head
     "lr_var": 1e-2,        # log(lambda, sigma, tau, theta)
     "batch_size": 8,
@@ -668,9 +668,12 @@ def load_guided_config(path_or_dict) -> dict:
     if cfg["model"].get("name") not in ("GuidedStageNet", "GuidedInverseNet"):
         raise ValueError(f"load_guided_config: model.name must be GuidedStageNet or "
                          f"GuidedInverseNet, got {cfg['model'].get('name')!r}")
-    for key in ("lr_net", "lr_new", "lr_var"):
-        if not (isinstance(cfg[key], (int, float)) and cfg[key] > 0):
-            raise ValueError(f"load_guided_config: {key} must be > 0, got {cfg[key]!r}")
+    for key in ("lr_net", "lr_new", "lr_var"):  # lr_net = 0: the depth part stays the Net's
+        ok = isinstance(cfg[key], (int, float)) and not isinstance(cfg[key], bool) and (
+            cfg[key] >= 0 if key == "lr_net" else cfg[key] > 0)
+        if not ok:
+            raise ValueError(f"load_guided_config: {key} must be > 0 (lr_net >= 0: 0 freezes "
+                             f"the depth part), got {cfg[key]!r}")
     # the Net's data and degradations through the PD-Net config reader (one place)
     base = load_train_config({k: cfg[k] for k in ("base", "batch_size", "patches_per_map",
                                                    "patch_size", "val_size", "seed", "threads",
@@ -835,7 +838,7 @@ def train_guided(config, *, resume: bool = True, progress: bool = True,
               L_\epsilon\big(\text{Net}^*(s_b, g_b), t_b\big)\Big)
 
     Patches (with the aligned intensity patches :math:`g_b`), degradations, loss and
-    validation maps are the Net's (``base``); three learning rates (pre-trained depth part,
+    validation maps are the Net's (``base``); three learning rates (pre-trained depth part: 0 freezes it,
     new guidance parts, variational parameters).  Epoch 0 (the untrained model) is validated
     first; the lowest validation MAE selects ``best.pt``.  Files: ``last.pt``, ``best.pt``,
     ``history.json`` (atomic).
@@ -876,8 +879,12 @@ def train_guided(config, *, resume: bool = True, progress: bool = True,
     var = list(model.variational.parameters()) if isinstance(model, GuidedPDNet) else []
     ids |= {id(p) for p in var}
     new = [p for p in model.parameters() if id(p) not in ids]
-    groups = [{"params": depth, "lr": float(cfg["lr_net"])},
-              {"params": new, "lr": float(cfg["lr_new"])}]
+    groups = [{"params": new, "lr": float(cfg["lr_new"])}]
+    if float(cfg["lr_net"]) > 0:
+        groups.append({"params": depth, "lr": float(cfg["lr_net"])})
+    else:  # frozen: the guided model is the Net plus what the guide adds (attribution)
+        for p in depth:
+            p.requires_grad_(False)
     if var:
         groups.append({"params": var, "lr": float(cfg["lr_var"])})
     opt = torch.optim.Adam(groups, betas=(0.9, 0.999))
@@ -968,7 +975,8 @@ def train_guided(config, *, resume: bool = True, progress: bool = True,
             "out_dir": str(out)}
 
 
-def evaluate_guided(model, factor: int = 4, *, root=None) -> dict:
+def evaluate_guided(model, factor: int = 4, *, root=None,
+                    scenes=("art", "books", "moebius")) -> dict:
     r"""Noisy Middlebury (Art, Books, Moebius) with the colour views as guides.
 
     .. math:: \hat t = \text{Net}^*\big(s_f, g\big), \qquad g = \text{luma}(\text{view}) / 255
@@ -979,6 +987,8 @@ def evaluate_guided(model, factor: int = 4, *, root=None) -> dict:
         A guided model (or an unguided one: the guide is then not given).
     factor : int
     root : path-like, optional
+    scenes : sequence of str
+        Scenes of the benchmark (default all three, as Table 3.10).
 
     Returns
     -------
@@ -991,15 +1001,16 @@ def evaluate_guided(model, factor: int = 4, *, root=None) -> dict:
 
     from .inference import super_resolve
     from .metrics import evaluate, mean_metrics
-    scenes = {}
-    for s in data.noisy_middlebury(root=root):
+    out = {}
+    for s in (data.load_park_ferstl(sc, root=root) for sc in scenes):
         guide = guide_intensity(s.color) if getattr(model, "takes_guide", False) else None
         est = super_resolve(model, s.inputs[factor], factor, guide=guide)
-        scenes[s.name.split("/")[-1]] = evaluate(est, s.target, s.valid)
-    return {"scenes": scenes, "mean": mean_metrics(scenes.values())}
+        out[s.name.split("/")[-1]] = evaluate(est, s.target, s.valid)
+    return {"scenes": out, "mean": mean_metrics(out.values())}
 
 
-def run_guided_tables(configs: dict, out_json, *, progress: bool = True) -> dict:
+def run_guided_tables(configs: dict, out_json, *, progress: bool = True,
+                      scenes=("art", "books", "moebius")) -> dict:
     r"""Tables 3.9 and 3.10 (×4) from finished guided runs, beside the thesis's rows.
 
     .. math:: \text{row} \mapsto \big(m_\text{val}(\Theta^\star), m_\text{test}(\Theta^\star)\big)
@@ -1008,9 +1019,13 @@ def run_guided_tables(configs: dict, out_json, *, progress: bool = True) -> dict
     ----------
     configs : dict
         ``{row label: config path}`` (rows of Table 3.9: "Guided Stage Net(0)", ...; of
-        Table 3.10: "PD-Net*"); "Net+PD*" is the epoch-0 model of the PD-Net* run.
+        Table 3.10: "Net*", "PD-Net*"); "Net+PD*" is the epoch-0 model of the PD-Net* run,
+        "Net" (the unguided Net a run starts from, measured the same way) its epoch 0.
     out_json : path-like
         Rewritten atomically after every row; finished rows are skipped.
+    progress : bool
+    scenes : sequence of str
+        Test scenes (:func:`evaluate_guided`).
 
     Returns
     -------
@@ -1025,13 +1040,22 @@ def run_guided_tables(configs: dict, out_json, *, progress: bool = True) -> dict
     from .train import _atomic_text
     out_json = Path(out_json)
     res = json.loads(out_json.read_text()) if out_json.is_file() else {"rows": {}}
-    res.update({"factor": 4, "thesis_table_3_9": THESIS_TABLE_3_9,
+    res.update({"thesis_table_3_9": THESIS_TABLE_3_9,
                 "thesis_table_3_10": THESIS_TABLE_3_10})
     for label, c in configs.items():
         cfg = load_guided_config(c)
         run = Path(os.path.expandvars(str(cfg["out_dir"])))
         hist = json.loads((run / "history.json").read_text())
+        res["factor"] = int(cfg["train_cfg"]["factor"])
         todo = []
+        if not cfg["pd"] and "Net" not in res["rows"]:
+            # epoch 0 of a run from an unguided Net is that Net exactly (zero fusion): its row
+            # on the same validation crops, and on the benchmark without a guide
+            from .inference import PRETRAINED, load_model, pretrained
+            init = cfg["init"]
+            net = pretrained(init) if init in PRETRAINED else load_model(init)
+            if not isinstance(net, _Guided):
+                todo.append(("Net", net, hist["history"][0], 0, 0))
         if cfg["pd"] and "Net+PD*" not in res["rows"]:
             todo.append(("Net+PD*", build_guided(cfg).eval(), hist["history"][0], 0, 0))
         if label not in res["rows"]:
@@ -1042,7 +1066,8 @@ def run_guided_tables(configs: dict, out_json, *, progress: bool = True) -> dict
             val = {k.removeprefix("val_"): v for k, v in val.items()
                    if k.startswith("val_")} or val
             h = hist["history"][:epochs + 1]
-            res["rows"][lab] = {"config": str(c), "val": val, "test": evaluate_guided(model),
+            test = evaluate_guided(model, model.factor, scenes=scenes)
+            res["rows"][lab] = {"config": str(c), "val": val, "test": test,
                                 "best_epoch": epoch, "epochs": epochs,
                                 "steps": sum(r["steps"] for r in h),
                                 "seconds": round(sum(r["seconds"] for r in h), 1),
@@ -1054,8 +1079,87 @@ def run_guided_tables(configs: dict, out_json, *, progress: bool = True) -> dict
     return res
 
 
+def write_guided_card(weights, table_json, out_md, *, command: str, notes: str = "") -> str:
+    r"""The card of shipped guided weights: command, seed, data, epochs, wall time, metrics.
+
+    .. math:: \text{card} = (\text{command}, \text{seed}, \text{data}, e^\star,
+              \text{wall time}, m_\text{val}, m_\text{test})
+
+    Parameters
+    ----------
+    weights : path-like
+        File written by ``export`` (:func:`thesislib.depth.experiments.export_weights`).
+    table_json : path-like
+        Output of :func:`run_guided_tables` (its rows are listed, the thesis's beside them).
+    out_md : path-like
+        The card (Markdown), written atomically.
+    command : str
+        The commands that produced the weights.
+    notes : str
+        What was reduced from the thesis and why.
+
+    Returns
+    -------
+    str
+
+    Thesis: §3.4.6, Tables 3.9–3.10
+    """
+    import json
+    from pathlib import Path
+
+    from .train import _atomic_text
+    w = torch.load(weights, map_location="cpu", weights_only=False)
+    tab = json.loads(Path(table_json).read_text())
+    cfg, hist, spec = w["config"], w["history"], w["spec"]
+    fmt = lambda m: " | ".join(f"{m[c]:.3f}" for c in _COLS)  # noqa: E731
+    secs = sum(r.get("seconds", 0.0) for r in hist)
+    frozen = float(cfg["lr_net"]) == 0.0
+    n_train = len(load_guided_config({k: cfg[k] for k in GUIDED_TRAIN_DEFAULTS if k in cfg})
+                  ["train_cfg"]["train"])
+    lines = [f"# {Path(weights).stem}: {spec['name']}({spec['n_guide']}) x{spec['net']['factor']}"
+             f" (guided depth SR, thesis §3.4.6)", "",
+             f"- file: `data/weights/{Path(weights).name}` (sha256 in `data/MANIFEST.md`); "
+             f"`thesislib.depth.pretrained(\"{Path(weights).stem}\")`, "
+             f"`super_resolve(model, lr, 4, guide=image)`",
+             f"- command: `{command}`",
+             f"- network: {spec['name']}(n = {spec['n_guide']}), guide width "
+             f"{spec['guide_width']}, depth part {spec['net']}; "
+             f"{sum(v.numel() for v in w['model'].values())} parameters",
+             f"- from `{cfg['init']}` (from_unguided: epoch 0 is the Net exactly); depth part "
+             + ("frozen (lr_net 0): only the guidance network and the fusion convolutions train"
+                if frozen else f"fine-tuned at lr {cfg['lr_net']}")
+             + f"; Adam lr {cfg['lr_new']} (new parts); seed {cfg['seed']}; batch "
+             f"{cfg['batch_size']} of {cfg['patch_size']}^2 patches, {cfg['patches_per_map']} "
+             f"per map per epoch",
+             f"- data: {n_train} training renders of "
+             f"`{cfg['base']}` (depth + intensity guide), its degradations and loss; validation "
+             f"on {cfg['val_size']}^2 centre crops of its validation maps",
+             f"- epochs run: {len(hist) - 1} ({sum(r['steps'] for r in hist)} steps); selected "
+             f"epoch {w['epoch']} (lowest validation MAE; epoch 0 = the unguided Net)",
+             f"- wall time: {secs / 60:.1f} min of training + validation (one thread, on a 2-core "
+             f"machine shared with other jobs)", "",
+             "## Metrics, x4 (RMSE, MAE in disparity px; OL>x in %)", "",
+             "Validation: the renders (benchmark noise). Test: noisy Middlebury (Art, Books, "
+             "Moebius; the Park et al. inputs), guide = Rec. 709 luma of the colour view.", "",
+             "| row | set | RMSE | MAE | OL>1 | OL>5 | OL>10 |", "|---|---|---|---|---|---|---|"]
+    for lab, row in tab["rows"].items():
+        lines.append(f"| {lab} (ours) | validation | {fmt(row['val'])} |")
+        lines.append(f"| {lab} (ours) | noisy Middlebury | {fmt(row['test']['mean'])} |")
+    for lab, row in THESIS_TABLE_3_10.items():
+        if lab in ("Net", "Net*"):
+            lines.append(f"| {lab} (thesis, Table 3.10) | noisy Middlebury | {fmt(row)} |")
+    lines += ["", "Per scene (MAE): " + "; ".join(
+        f"{lab}: " + ", ".join(f"{sc} {m['MAE']:.3f}" for sc, m in row["test"]["scenes"].items())
+        for lab, row in tab["rows"].items())]
+    if notes:
+        lines += ["", "## Reduced from the thesis", "", notes.strip()]
+    text = "\n".join(lines) + "\n"
+    _atomic_text(text, Path(out_md))
+    return text
+
+
 def main(argv=None) -> int:
-    """Command line: ``python -m thesislib.depth.guided {train,tables,export} ...``.
+    """Command line: ``python -m thesislib.depth.guided {train,tables,export,card} ...``.
 
     .. math:: \\text{config} \\mapsto \\text{results under data/}
 
@@ -1075,15 +1179,26 @@ def main(argv=None) -> int:
     ex = sub.add_parser("export")
     ex.add_argument("--run", required=True)
     ex.add_argument("--name", default="pdnet-guided-x4")
+    cd = sub.add_parser("card")
+    cd.add_argument("--weights", required=True)
+    cd.add_argument("--results", required=True)
+    cd.add_argument("--out", required=True)
+    cd.add_argument("--command", required=True)
+    cd.add_argument("--notes", default="", help="file with the 'Reduced from the thesis' text")
     args = ap.parse_args(argv)
     torch.set_num_threads(int(os.environ.get("THESISLIB_THREADS", "1")))
     if args.cmd == "train":
         train_guided(args.config, resume=not args.fresh)
     elif args.cmd == "tables":
         run_guided_tables(dict(r.split("=", 1) for r in args.rows), args.out)
-    else:
+    elif args.cmd == "export":
         from .experiments import export_weights
         print(json.dumps(export_weights(os.path.expandvars(args.run), args.name), indent=1))
+    else:
+        from pathlib import Path
+        notes = Path(args.notes).read_text() if args.notes else ""
+        write_guided_card(args.weights, args.results, args.out, command=args.command,
+                          notes=notes)
     return 0
 
 
