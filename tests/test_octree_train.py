@@ -172,3 +172,54 @@ def test_step_decay_schedule_and_resume_across_the_drop(tmp_path):
             _cfg(lr_drop=bad)
     with pytest.raises(ValueError, match="lr_gamma"):
         _cfg(lr_drop=(1,), lr_gamma=0.0)
+
+
+def test_epoch_steps_equals_a_plain_adam_loop_and_keeps_the_books(tmp_path):
+    """The shared step bookkeeping (also used by train_segmentation): same weights as a hand-written loop."""
+    g = torch.Generator().manual_seed(0)
+    xs, ys = torch.randn(6, 4, 3, generator=g, dtype=torch.float64), torch.randn(6, 4, 1, generator=g, dtype=torch.float64)
+
+    def make():
+        torch.manual_seed(1)
+        m = torch.nn.Linear(3, 1).double()
+        return m, torch.optim.Adam(m.parameters(), lr=1e-2)
+
+    ref, ref_opt = make()
+    losses = []
+    for t in range(6):
+        loss = ((ref(xs[t]) - ys[t]) ** 2).mean()
+        ref_opt.zero_grad()
+        loss.backward()
+        ref_opt.step()
+        losses.append(float(loss.detach()))
+    m, opt = make()
+    state, saves, seen = train.new_state(), [], []
+
+    def step(t):
+        return ((m(xs[t]) - ys[t]) ** 2).mean()
+
+    step.around = lambda t: (seen.append(t), __import__("contextlib").nullcontext())[1]
+    assert not train.epoch_steps(state, 6, step, opt, max_steps=None, ckpt_every=4,
+                                 save=lambda: saves.append(state["step"]))
+    _assert_same_state(ref.state_dict(), m.state_dict())
+    assert state["epoch_losses"] == losses and len(state["step_times"]) == 6 and seen == list(range(6))
+    assert saves == [4] and state["step"] == state["global_step"] == 6   # no save at the epoch's end
+    train.end_epoch(state, {"x": 1})
+    assert (state["epoch"], state["step"], state["epoch_losses"], state["final_eval"]) == (1, 0, [], {"x": 1})
+    # an interruption stops after the step that reaches max_steps
+    st = train.new_state()
+    m2, opt2 = make()
+    assert train.epoch_steps(st, 6, lambda t: ((m2(xs[t]) - ys[t]) ** 2).mean(), opt2, max_steps=2,
+                             ckpt_every=100, save=lambda: None)
+    assert st["step"] == st["global_step"] == 2
+    # checkpoints round-trip model, optimiser and books; another key is refused
+    f = tmp_path / "c.ckpt.pt"
+    assert train.load_checkpoint(f, {"k": 1}, m, opt) is None
+    train.save_checkpoint(f, {"k": 1}, m, opt, state)
+    m3, opt3 = make()
+    back = train.load_checkpoint(f, {"k": 1}, m3, opt3)
+    assert back["epoch_losses"] == [] and back["epoch"] == 1
+    _assert_same_state(m.state_dict(), m3.state_dict())
+    assert opt3.state_dict()["state"][0]["step"] == 6
+    with pytest.raises(ValueError, match="belongs to"):
+        train.load_checkpoint(f, {"k": 2}, m3, opt3)

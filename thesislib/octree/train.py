@@ -253,6 +253,183 @@ def batch_order(n: int, batch: int, seed: int, epoch: int) -> list[list[int]]:
     return [perm[t * batch:(t + 1) * batch] for t in range(n // batch)]
 
 
+# ----------------------------------------------------------------------------- step bookkeeping
+# shared by this loop and thesislib.octree.train_segmentation: the resumable state of a run,
+# its atomic checkpoints, and the steps of one epoch (timing, losses, interruption, checkpoints)
+def new_state(**extra) -> dict:
+    """The bookkeeping of a fresh run: position (epoch, step in it, steps in all), history, step times.
+
+    .. math:: (e, t, T) = (0, 0, 0)
+
+    Parameters
+    ----------
+    **extra
+        Further entries (e.g. ``peak_step_mb=None``).
+
+    Returns
+    -------
+    dict
+
+    Thesis: §2.3.3 (mini-batch training; infrastructure, no equation)
+    """
+    return dict(epoch=0, step=0, global_step=0, history=[], train_time_s=0.0, step_times=[],
+                epoch_losses=[], **extra)
+
+
+def load_checkpoint(ckpt_file: Path, key: dict, model: torch.nn.Module,
+                    opt: torch.optim.Optimizer) -> dict | None:
+    """Restore model and optimiser from ``ckpt_file`` if it exists and return its state (else None).
+
+    .. math:: (\\theta, \\text{Adam moments}, e, t) \\leftarrow \\text{checkpoint}
+
+    Parameters
+    ----------
+    ckpt_file : pathlib.Path
+    key : dict
+        The run's ``resume_key()``; the checkpoint must carry the same.
+    model : torch.nn.Module
+    opt : torch.optim.Optimizer
+
+    Returns
+    -------
+    dict or None
+        The saved bookkeeping (:func:`new_state`), or None when there is no checkpoint.
+
+    Raises
+    ------
+    ValueError
+        If the checkpoint belongs to another configuration.
+
+    Thesis: §4.4.1 (resumable training runs; infrastructure, no equation)
+    """
+    if not Path(ckpt_file).exists():
+        return None
+    ck = torch.load(ckpt_file, map_location="cpu", weights_only=False)
+    if ck["key"] != key:
+        raise ValueError(f"checkpoint {ckpt_file} belongs to {ck['key']}, not {key}; "
+                         f"delete it or use another --ckpt-dir")
+    model.load_state_dict(ck["model"])
+    opt.load_state_dict(ck["optimizer"])
+    ck["state"].setdefault("epoch_losses", [])
+    return ck["state"]
+
+
+def save_checkpoint(ckpt_file: Path, key: dict, model: torch.nn.Module, opt: torch.optim.Optimizer,
+                    state: dict) -> None:
+    """Write model, optimiser, key and bookkeeping to ``ckpt_file`` atomically (:func:`atomic_write_bytes`).
+
+    .. math:: \\text{checkpoint} \\leftarrow (\\text{key}, \\theta, \\text{Adam moments}, e, t)
+
+    Parameters
+    ----------
+    ckpt_file : pathlib.Path
+    key : dict
+    model : torch.nn.Module
+    opt : torch.optim.Optimizer
+    state : dict
+
+    Thesis: §4.4.1 (resumable training runs; infrastructure, no equation)
+    """
+    atomic_write_bytes(ckpt_file, _torch_bytes(dict(key=key, model=model.state_dict(),
+                                                    optimizer=opt.state_dict(), state=state)))
+
+
+def epoch_steps(state: dict, n_batches: int, step, opt: torch.optim.Optimizer, *, max_steps: int | None,
+                ckpt_every: int, save, progress: bool = False, desc: str = "") -> bool:
+    """The remaining steps of the current epoch: forward, backward, Adam, and their bookkeeping.
+
+    Step ``t`` of the epoch is ``loss = step(t)`` (the forward pass on batch t), then
+    ``zero_grad``, ``loss.backward()``, ``opt.step()``. Its wall time goes to
+    ``state["step_times"]`` and ``state["train_time_s"]``, its loss to ``state["epoch_losses"]``;
+    ``save()`` (a checkpoint) runs every ``ckpt_every`` steps inside the epoch.
+
+    .. math:: \\theta \\leftarrow \\mathrm{Adam}(\\theta, \\nabla_\\theta L_{\\mathcal{B}_t}), \\qquad
+              t = t_0, \\ldots, \\lfloor n / B \\rfloor - 1
+
+    Parameters
+    ----------
+    state : dict
+        :func:`new_state`; ``step``, ``global_step`` advance.
+    n_batches : int
+        Steps per epoch.
+    step : callable
+        ``step(t) -> loss`` (scalar tensor with a graph).  If ``step`` has an attribute
+        ``around`` (a callable returning a context manager), every step's forward, backward and
+        update run inside ``step.around(t)`` (e.g. a peak-memory probe).
+    opt : torch.optim.Optimizer
+    max_steps : int or None
+        Stop once ``state["global_step"]`` reaches it (an interruption).
+    ckpt_every : int
+    save : callable
+        Writes a checkpoint (no argument).
+    progress : bool
+        A tqdm bar (stderr) over the epoch's steps.
+    desc : str
+        The bar's label.
+
+    Returns
+    -------
+    bool
+        True if ``max_steps`` interrupted the epoch (the caller checkpoints), else False.
+
+    Thesis: §2.3.3 (mini-batch stochastic gradient descent), §4.4.1 (Adam)
+    """
+    import contextlib
+
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=n_batches, initial=state["step"], desc=desc, file=sys.stderr, mininterval=10.0,
+                   dynamic_ncols=False)
+    around = getattr(step, "around", None)
+    interrupted = False
+    try:
+        while state["step"] < n_batches:
+            t0 = time.perf_counter()
+            with (around(state["step"]) if around is not None else contextlib.nullcontext()):
+                loss = step(state["step"])
+                opt.zero_grad(set_to_none=True)
+                loss.backward()
+                opt.step()
+            dt = time.perf_counter() - t0
+            state["train_time_s"] += dt
+            state["step_times"].append(round(dt, 5))
+            state["epoch_losses"].append(float(loss.detach()))
+            state["step"] += 1
+            state["global_step"] += 1
+            if bar is not None:
+                bar.update(1)
+            if max_steps is not None and state["global_step"] >= max_steps:
+                interrupted = True
+                break
+            if state["step"] % ckpt_every == 0 and state["step"] < n_batches:
+                save()
+    finally:
+        if bar is not None:
+            bar.close()
+    return interrupted
+
+
+def end_epoch(state: dict, ev) -> None:
+    """Close an epoch in the bookkeeping: its evaluation becomes the final one, position to (e + 1, 0).
+
+    .. math:: (e, t) \\leftarrow (e + 1, 0)
+
+    Parameters
+    ----------
+    state : dict
+    ev : dict or None
+        The epoch's test metrics.
+
+    Thesis: §2.3.3 (epochs of mini-batch training; infrastructure, no equation)
+    """
+    state["final_eval"] = ev
+    state["epoch"] += 1
+    state["step"] = 0
+    state["epoch_losses"] = []
+
+
 def _inputs(collated, cfg: TrainConfig):
     o, y = collated
     dt = getattr(torch, cfg.dtype)
@@ -414,16 +591,10 @@ def run(cfg: TrainConfig, train_set, test_set, out_dir: str | os.PathLike | None
         # (same names, order and values), and an optimiser built first would never update them
         models.convert_sync_batchnorm(model)
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-    state = dict(epoch=0, step=0, global_step=0, history=[], train_time_s=0.0, step_times=[],
-                 peak_step_mb=None)
-    if ckpt_file.exists():
-        ck = torch.load(ckpt_file, map_location="cpu", weights_only=False)
-        if ck["key"] != cfg.resume_key():
-            raise ValueError(f"checkpoint {ckpt_file} belongs to {ck['key']}, not {cfg.resume_key()}; "
-                             f"delete it or use another --ckpt-dir")
-        model.load_state_dict(ck["model"])
-        opt.load_state_dict(ck["optimizer"])
-        state = ck["state"]
+    state = new_state(peak_step_mb=None)
+    resumed = load_checkpoint(ckpt_file, cfg.resume_key(), model, opt)
+    if resumed is not None:
+        state = resumed
         if rank == 0:
             log(f"[{cfg.name}] resumed at epoch {state['epoch']} step {state['step']} ({ckpt_file})")
     net = model
@@ -432,8 +603,7 @@ def run(cfg: TrainConfig, train_set, test_set, out_dir: str | os.PathLike | None
 
     def save_ckpt():
         if rank == 0:
-            atomic_write_bytes(ckpt_file, _torch_bytes(dict(key=cfg.resume_key(), model=model.state_dict(),
-                                                            optimizer=opt.state_dict(), state=state)))
+            save_checkpoint(ckpt_file, cfg.resume_key(), model, opt, state)
         _barrier()
 
     n_batches = len(train_set) // cfg.batch
@@ -445,43 +615,28 @@ def run(cfg: TrainConfig, train_set, test_set, out_dir: str | os.PathLike | None
         for group in opt.param_groups:           # the step decay, recomputed on resume
             group["lr"] = cfg.lr_at(epoch)
         model.train()
-        bar = None
-        if progress and rank == 0:
-            from tqdm import tqdm
 
-            bar = tqdm(total=n_batches, initial=state["step"], desc=f"{cfg.name} ep {epoch + 1}/{cfg.epochs}",
-                       file=sys.stderr, mininterval=10.0, dynamic_ncols=False)
-        losses = state.setdefault("epoch_losses", [])
-        while state["step"] < n_batches:
-            idx = order[state["step"]][rank * b_local:(rank + 1) * b_local]
-            t0 = time.perf_counter()
-            watch = state["peak_step_mb"] is None and state["global_step"] == 2 and rank == 0
-            ctx = bench.PeakRSS(interval=1e-3) if watch else None
-            if ctx is not None:
-                ctx.__enter__()
-            x, y = _inputs(modelnet.collate([train_set[i] for i in idx]), cfg)
-            loss = loss_fn(cfg.task, net(x), y)
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            opt.step()
-            if ctx is not None:
-                ctx.__exit__(None, None, None)
-                state["peak_step_mb"] = ctx.peak / 1e6
-            dt = time.perf_counter() - t0
-            state["train_time_s"] += dt
-            state["step_times"].append(round(dt, 5))
-            losses.append(float(loss.detach()))
-            state["step"] += 1
-            state["global_step"] += 1
-            if bar is not None:
-                bar.update(1)
-            if cfg.max_steps is not None and state["global_step"] >= cfg.max_steps:
-                interrupted = True
-                break
-            if state["step"] % cfg.ckpt_every == 0 and state["step"] < n_batches:
-                save_ckpt()
-        if bar is not None:
-            bar.close()
+        def step(t):
+            x, y = _inputs(modelnet.collate([train_set[i] for i in order[t][rank * b_local:(rank + 1) * b_local]]), cfg)
+            return loss_fn(cfg.task, net(x), y)
+
+        def around(t):                         # peak memory of the third step (rank 0), once per run
+            import contextlib
+
+            if state["peak_step_mb"] is not None or state["global_step"] != 2 or rank != 0:
+                return contextlib.nullcontext()
+
+            @contextlib.contextmanager
+            def probe():
+                with bench.PeakRSS(interval=1e-3) as m:
+                    yield
+                state["peak_step_mb"] = m.peak / 1e6
+            return probe()
+
+        step.around = around
+        interrupted = epoch_steps(state, n_batches, step, opt, max_steps=cfg.max_steps, ckpt_every=cfg.ckpt_every,
+                                  save=save_ckpt, progress=progress and rank == 0,
+                                  desc=f"{cfg.name} ep {epoch + 1}/{cfg.epochs}")
         if interrupted:
             save_ckpt()
             break
@@ -491,16 +646,14 @@ def run(cfg: TrainConfig, train_set, test_set, out_dir: str | os.PathLike | None
             te = time.perf_counter()
             outs, ys = predict(model, test_set, cfg)
             ev = metrics(cfg.task, outs, ys)
-            rec = dict(epoch=epoch + 1, lr=cfg.lr_at(epoch), train_loss=float(np.mean(losses)), test_loss=ev["loss"],
-                       eval_s=round(time.perf_counter() - te, 2), train_time_s=round(state["train_time_s"], 2))
+            rec = dict(epoch=epoch + 1, lr=cfg.lr_at(epoch), train_loss=float(np.mean(state["epoch_losses"])),
+                       test_loss=ev["loss"], eval_s=round(time.perf_counter() - te, 2),
+                       train_time_s=round(state["train_time_s"], 2))
             rec.update({k: ev[k] for k in ("accuracy", "mean_angle_deg", "median_angle_deg") if k in ev})
             state["history"].append(rec)
             log(f"[{cfg.name}] " + " ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"
                                              for k, v in rec.items()))
-        state["final_eval"] = ev
-        state["epoch"] += 1
-        state["step"] = 0
-        state["epoch_losses"] = []
+        end_epoch(state, ev)
         save_ckpt()
 
     results = None

@@ -47,7 +47,8 @@ import torch
 import torch.nn.functional as F
 
 from thesislib.octree import facades, fast, models
-from thesislib.octree.train import atomic_write_bytes, batch_order, default_ckpt_dir, _torch_bytes
+from thesislib.octree.train import (atomic_write_bytes, batch_order, default_ckpt_dir, _torch_bytes, end_epoch,
+                                    epoch_steps, load_checkpoint, new_state, save_checkpoint)
 
 ARCHS = ("octnet", "dense")
 #: Input channels of the U-net: occupancy, r, g, b, nx, ny, nz, height / 10 m.
@@ -675,20 +676,14 @@ def run(cfg: SegConfig, train_set: FacadeSet, test_set: FacadeSet, out_dir: str 
     octree = cfg.arch == "octnet"
     model = models.SegmentationUNet(IN_CHANNELS, N_CLASSES, cfg.widths, octree)
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
-    state = dict(epoch=0, step=0, global_step=0, history=[], train_time_s=0.0, step_times=[], epoch_losses=[])
-    if ckpt_file.exists():
-        ck = torch.load(ckpt_file, map_location="cpu", weights_only=False)
-        if ck["key"] != cfg.resume_key():
-            raise ValueError(f"checkpoint {ckpt_file} belongs to {ck['key']}, not {cfg.resume_key()}; "
-                             f"delete it or use another --ckpt-dir")
-        model.load_state_dict(ck["model"])
-        opt.load_state_dict(ck["optimizer"])
-        state = ck["state"]
+    state = new_state()
+    resumed = load_checkpoint(ckpt_file, cfg.resume_key(), model, opt)
+    if resumed is not None:
+        state = resumed
         log(f"[{cfg.name}] resumed at epoch {state['epoch']} step {state['step']} ({ckpt_file})")
 
     def save_ckpt():
-        atomic_write_bytes(ckpt_file, _torch_bytes(dict(key=cfg.resume_key(), model=model.state_dict(),
-                                                        optimizer=opt.state_dict(), state=state)))
+        save_checkpoint(ckpt_file, cfg.resume_key(), model, opt, state)
 
     n_batches = len(train_set) // cfg.batch
     interrupted = False
@@ -697,34 +692,13 @@ def run(cfg: SegConfig, train_set: FacadeSet, test_set: FacadeSet, out_dir: str 
         epoch = state["epoch"]
         order = batch_order(len(train_set), cfg.batch, cfg.seed, epoch)
         model.train()
-        bar = None
-        if progress:
-            from tqdm import tqdm
 
-            bar = tqdm(total=n_batches, initial=state["step"], desc=f"{cfg.name} ep {epoch + 1}/{cfg.epochs}",
-                       file=sys.stderr, mininterval=10.0)
-        while state["step"] < n_batches:
-            t0 = time.perf_counter()
-            b = collate([train_set.item(i, epoch) for i in order[state["step"]]])
-            loss = voxel_loss(model(model_input(b.octree, octree)), b.voxels, b.voxel_labels)
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            opt.step()
-            dt = time.perf_counter() - t0
-            state["train_time_s"] += dt
-            state["step_times"].append(round(dt, 4))
-            state["epoch_losses"].append(float(loss.detach()))
-            state["step"] += 1
-            state["global_step"] += 1
-            if bar is not None:
-                bar.update(1)
-            if cfg.max_steps is not None and state["global_step"] >= cfg.max_steps:
-                interrupted = True
-                break
-            if state["step"] % cfg.ckpt_every == 0 and state["step"] < n_batches:
-                save_ckpt()
-        if bar is not None:
-            bar.close()
+        def step(t):
+            b = collate([train_set.item(i, epoch) for i in order[t]])
+            return voxel_loss(model(model_input(b.octree, octree)), b.voxels, b.voxel_labels)
+
+        interrupted = epoch_steps(state, n_batches, step, opt, max_steps=cfg.max_steps, ckpt_every=cfg.ckpt_every,
+                                  save=save_ckpt, progress=progress, desc=f"{cfg.name} ep {epoch + 1}/{cfg.epochs}")
         if interrupted:
             save_ckpt()
             break
@@ -735,10 +709,7 @@ def run(cfg: SegConfig, train_set: FacadeSet, test_set: FacadeSet, out_dir: str 
                    train_time_s=round(state["train_time_s"], 2))
         state["history"].append(rec)
         log(f"[{cfg.name}] " + " ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in rec.items()))
-        state["final_eval"] = ev
-        state["epoch"] += 1
-        state["step"] = 0
-        state["epoch_losses"] = []
+        end_epoch(state, ev)
         save_ckpt()
         if out_dir is not None and state["epoch"] < cfg.epochs:   # partial results, in case the run is stopped
             atomic_write_bytes(Path(out_dir) / f"{cfg.name}.json", (json.dumps(
