@@ -290,3 +290,19 @@ def test_tables_and_card_of_a_finished_run(tmp_path):
     text = guided.write_guided_card(w, out, tmp_path / "g.md", command="cmd", notes="small")
     assert "| Net* (ours) | noisy Middlebury |" in text and "epochs run: 1" in text
     assert (tmp_path / "g.md").read_text() == text
+
+
+def test_edge_band_of_a_step_and_its_errors():
+    t = np.zeros((8, 12))
+    t[:, 6:] = 5.0                     # one vertical jump between columns 5 and 6
+    b = guided.edge_band(t, radius=2)
+    assert np.array_equal(b.any(0), np.isin(np.arange(12), range(3, 9)))
+    assert b[:, 3:9].all() and b.sum() == 8 * 6  # columns 5, 6 and 2 on each side
+    assert not guided.edge_band(t, jump=5.0).any()        # strictly larger than the jump
+    v = np.ones_like(t, bool)
+    v[:, 6] = False                    # the jump's right pixel invalid: no valid pair jumps
+    assert not guided.edge_band(t, v, radius=0).any()
+    with pytest.raises(ValueError, match="jump"):
+        guided.edge_band(t, jump=0.0)
+    with pytest.raises(ValueError, match="shape"):
+        guided.edge_band(t, v[:, :5])

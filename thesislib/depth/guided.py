@@ -62,7 +62,7 @@ __all__ = ["GUIDED", "guide_intensity", "check_guide", "GuidedStageNet", "Guided
            "GuidedPDNet", "guided_weights", "from_unguided", "guided_parameter_count",
            "THESIS_TABLE_3_9", "THESIS_TABLE_3_10", "GUIDED_TRAIN_DEFAULTS",
            "load_guided_config", "build_guided", "train_guided", "load_guided",
-           "evaluate_guided", "run_guided_tables", "write_guided_card", "main"]
+           "edge_band", "evaluate_guided", "run_guided_tables", "write_guided_card", "main"]
 
 
 # ------------------------------------------------------------------------------------------
@@ -975,6 +975,63 @@ def train_guided(config, *, resume: bool = True, progress: bool = True,
             "out_dir": str(out)}
 
 
+def edge_band(target, valid=None, *, jump: float = 2.0, radius: int = 3) -> np.ndarray:
+    r"""Pixels near a depth discontinuity of the ground truth (where the guide should help).
+
+    .. math:: E = \big\{\mathbf i \in V : \exists\, \mathbf j,\; \|\mathbf j - \mathbf i\|_\infty
+              \le r,\; \max_{\mathbf k \in \{\mathbf j + e_1, \mathbf j + e_2\}}
+              |t_{\mathbf k} - t_{\mathbf j}| > \delta \big\}
+
+    A jump larger than :math:`\delta` px between two 4-neighbours (both valid) marks both;
+    the marks are dilated by a :math:`(2r+1)^2` square and restricted to the valid pixels.
+
+    Parameters
+    ----------
+    target : array_like, shape (H, W)
+        Ground truth :math:`t` (disparity px).
+    valid : bool array, shape (H, W), optional
+    jump : float
+        :math:`\delta > 0`.
+    radius : int
+        :math:`r \ge 0`.
+
+    Returns
+    -------
+    ndarray of bool, shape (H, W)
+
+    Raises
+    ------
+    ValueError
+        For a non-2-D target, a valid mask of another shape, ``jump <= 0`` or ``radius < 0``.
+
+    Thesis: §3.4.6.2 ("most of the reduction of error seems to stem from reducing large
+    errors ... especially for thin objects"): the band where the guide can help
+    """
+    from scipy.ndimage import binary_dilation
+    t = np.asarray(target, dtype=np.float64)
+    if t.ndim != 2:
+        raise ValueError(f"edge_band: target must be 2-D, got shape {t.shape}")
+    v = np.ones(t.shape, bool) if valid is None else np.asarray(valid, bool)
+    if v.shape != t.shape:
+        raise ValueError(f"edge_band: valid must have the target's shape {t.shape}, got {v.shape}")
+    if not jump > 0 or isinstance(radius, bool) or not isinstance(radius, int) or radius < 0:
+        raise ValueError(f"edge_band: jump must be > 0 and radius an int >= 0, got {jump!r}, "
+                         f"{radius!r}")
+    m = np.zeros(t.shape, bool)
+    for ax in (0, 1):
+        d = np.abs(np.diff(t, axis=ax)) > jump
+        d &= (v[1:] & v[:-1]) if ax == 0 else (v[:, 1:] & v[:, :-1])
+        if ax == 0:
+            m[1:] |= d
+            m[:-1] |= d
+        else:
+            m[:, 1:] |= d
+            m[:, :-1] |= d
+    if radius:
+        m = binary_dilation(m, np.ones((2 * radius + 1,) * 2, bool))
+    return m & v
+
+
 def evaluate_guided(model, factor: int = 4, *, root=None,
                     scenes=("art", "books", "moebius")) -> dict:
     r"""Noisy Middlebury (Art, Books, Moebius) with the colour views as guides.
@@ -993,7 +1050,8 @@ def evaluate_guided(model, factor: int = 4, *, root=None,
     Returns
     -------
     dict
-        ``{"scenes": {name: metrics}, "mean": metrics}``.
+        ``{"scenes": {name: metrics}, "mean": metrics}``; metrics are the five columns and the
+        same five, prefixed ``edges_``, on the :func:`edge_band` of the ground truth.
 
     Thesis: §3.4.6.2, Table 3.10
     """
@@ -1005,7 +1063,10 @@ def evaluate_guided(model, factor: int = 4, *, root=None,
     for s in (data.load_park_ferstl(sc, root=root) for sc in scenes):
         guide = guide_intensity(s.color) if getattr(model, "takes_guide", False) else None
         est = super_resolve(model, s.inputs[factor], factor, guide=guide)
-        out[s.name.split("/")[-1]] = evaluate(est, s.target, s.valid)
+        band = edge_band(s.target, s.valid)
+        out[s.name.split("/")[-1]] = {**evaluate(est, s.target, s.valid),
+                                      **{f"edges_{k}": v for k, v in
+                                         evaluate(est[band], s.target[band]).items()}}
     return {"scenes": out, "mean": mean_metrics(out.values())}
 
 
