@@ -123,11 +123,15 @@ def test_a_sample_holds_the_ground_truth_and_the_encodings_of_its_seeded_noisy_v
     world = G.normalize_mesh(small_pipeline["chair_0001"])
     gt = EV.ground_truth(world, 16)[16]
     assert torch.equal(fast.to_dense(s["target"][16])[0, 0], gt.to(torch.float32))
-    # the inputs are recomputed from the stored noise-free renders and the sample's seed (Eq. 4.21)
+    # the inputs are recomputed from the stored noise-free renders and the sample's seed (Eq. 4.21) ...
     sub = np.isin(m["views"], m["input_views"])
     all_cams = V.sphere_cameras(V.N_GT_VIEWS, **SMALL)
     cams = [all_cams[k] for k, keep in zip(m["views"], sub) if keep]
     noisy = EV.noisy_inputs(s["depths"].numpy()[sub], m["sigma"], m["sample_seed"])
+    # ... and sample_inputs renders exactly these views and noise from the mesh
+    again, cams2, views2 = D.sample_inputs(small_pipeline["chair_0001"], "chair_0001", 4, 0.02, seed=3)
+    assert views2 == m["input_views"] and np.array_equal(again, noisy)
+    assert all(np.array_equal(a.rotation, b.rotation) for a, b in zip(cams, cams2))
     for enc in E.ENCODINGS:
         x = E.encode(noisy, cams, 16, enc)
         assert torch.allclose(fast.to_dense(s["inputs"][16][enc])[0], x.to(torch.float32), atol=1e-6), enc
@@ -145,6 +149,8 @@ def test_builder_bad_input(tmp_path):
         D.sample_seed(-1, "chair_0001")
     with pytest.raises(ValueError, match="n_views"):
         D.build_sample(trimesh.creation.box(), name="x", n_views=7)
+    with pytest.raises(ValueError, match="n_views"):
+        D.sample_inputs(trimesh.creation.box(), "x", n_views=0)
     with pytest.raises(ValueError, match="no dataset files"):
         D.FusionSamples("train", 16, root=tmp_path)
     with pytest.raises(ValueError, match="encoding"):

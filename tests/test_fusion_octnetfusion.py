@@ -354,3 +354,25 @@ def test_fuse_returns_a_clipped_tsdf_in_metres_on_any_reachable_pyramid():
     assert torch.equal(r, torch.tensor([-1.0, -0.5, 0.2, 1.0]))
     with pytest.raises(ValueError, match="resolution"):
         onf.fuse(depths, cams, 12, model=m)
+
+
+def test_fuse_levels_is_fuse_with_every_level_and_predicted_structures():
+    import trimesh
+
+    from thesislib.fusion import grid, views
+
+    torch.manual_seed(4)
+    m = onf.OctNetFusion((8, 16), width=2, depth=1).eval()
+    m.train_config = {"encoding": "tsdf"}
+    cams = views.sphere_cameras(3, fx=40.0, fy=40.0, cx=31.5, cy=23.5, width=64, height=48)
+    depths = views.render_depths(grid.normalize_mesh(trimesh.creation.icosphere(2)), cams)
+    net, out = onf.fuse_levels(depths, cams, 32, model=m)
+    assert net.resolutions == (16, 32) and [lv.resolution for lv in out.levels] == [16, 32]
+    assert torch.equal(net.state_dict()["levels.1.head.weight"], m.state_dict()["levels.1.head.weight"])
+    f = onf.fuse(depths, cams, 32, model=m)
+    assert torch.equal(f, net.reconstruction(out.final.dense[0, 0]).double() * grid.truncation(32))
+    # the finest structure is the split of the unpooled level-0 prediction (test time, no teacher)
+    s = onf.next_structure(out.levels[0].dense, out.levels[0].octree, m.tau)
+    assert torch.equal(s.trees, out.levels[1].octree.trees)
+    with pytest.raises(ValueError, match="resolution: 8 is not reachable"):
+        onf.fuse_levels(depths, cams, 8, model=m)

@@ -51,7 +51,7 @@ from thesislib.fusion import grid as _grid
 from thesislib.fusion import views as _views
 
 __all__ = ["CODE_VERSION", "MAX_VIEWS", "UNSEEN_CLASSES", "SEEN_CLASSES", "default_root",
-           "sample_seed", "sample_path", "build_sample", "load_sample", "octree_to_dict",
+           "sample_seed", "sample_path", "sample_inputs", "build_sample", "load_sample", "octree_to_dict",
            "octree_from_dict", "RESUME_KEYS", "build", "list_samples", "FusionSamples", "main"]
 
 CODE_VERSION = "fusion-v1"
@@ -169,6 +169,51 @@ def octree_from_dict(d: dict):
     from thesislib.octree import fast
 
     return fast.make_octree(d["trees"], d["data"], tuple(d["grid"]))
+
+
+def sample_inputs(mesh, name: str, n_views: int = 4, sigma: float = 0.02, seed: int = 0):
+    """The noisy input views of a shape exactly as the dataset (and the result files) use them.
+
+    The views are the ``n_views`` of the shape's seeded, nested draw, in the order of its
+    :data:`MAX_VIEWS` stored views, with the noise of Eq. (4.21) drawn from :func:`sample_seed`;
+    only these views are rendered.
+
+    .. math:: d_n^{(i)} = d^{(i)}\bigl(1 + \mathcal{N}(0, \sigma^2)\bigr), \quad
+              i \in \text{input\_view\_indices}(N, s_{\text{shape}})
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+        Any pose and scale (normalised here).
+    name : str
+        Shape name (seeds the sample).
+    n_views : int
+        :math:`N \le` :data:`MAX_VIEWS`.
+    sigma : float
+        Noise of Eq. (4.21).
+    seed : int
+        Run seed.
+
+    Returns
+    -------
+    (depths, cameras, views)
+        float32 (N, 480, 640) noisy z-depths, their cameras, their indices among the 80 views.
+
+    Raises
+    ------
+    ValueError
+        If ``n_views`` is not in [1, MAX_VIEWS]; as the functions it calls.
+
+    Thesis: §4.4.4.4, Eq. (4.21), Fig. 4.29b
+    """
+    if isinstance(n_views, bool) or not isinstance(n_views, int) or not 1 <= n_views <= MAX_VIEWS:
+        raise ValueError(f"n_views: needs an integer in [1, {MAX_VIEWS}], got {n_views!r}")
+    s = sample_seed(seed, name)
+    idx, cams = _ev.input_cameras(MAX_VIEWS, s)
+    sub = np.isin(idx, _views.input_view_indices(n_views, s))
+    cams = [c for c, keep in zip(cams, sub) if keep]
+    clean = _views.render_depths(_grid.normalize_mesh(mesh), cams)
+    return _ev.noisy_inputs(clean, sigma, s), cams, [int(k) for k in idx[sub]]
 
 
 def build_sample(mesh, *, name: str, cls: str = "", split: str = "", sha256: str = "",

@@ -725,6 +725,59 @@ def pretrained(name: str = "octnetfusion-32") -> OctNetFusion:
 _CACHE: dict[str, OctNetFusion] = {}
 
 
+def fuse_levels(depths, cameras, resolution: int, model: OctNetFusion | None = None) -> tuple[OctNetFusion, FusionOutput]:
+    """OctNetFusion's test-time pass on depth maps, every level: the network used and its outputs.
+
+    The input pipeline of :func:`fuse` (encoding at :math:`R`, distances / τ, 2³ average pools
+    for the coarser levels, the shipped pyramid shifted to end at :math:`R`), returning the
+    per-level predictions and predicted structures :math:`(R_l, S_l)` of Fig. 4.27 instead of the
+    finest TSDF only:
+
+    .. math:: (R_l, S_l)_{l=0}^{L-1}, \qquad S_{l+1} = \mathrm{split}_\tau(\mathrm{unpool}(R_l))
+
+    Parameters
+    ----------
+    depths : ndarray or Tensor, shape (V, H, W)
+        z-depth maps in metres, 0 = no surface.
+    cameras : sequence of Camera
+    resolution : int
+        R of the finest level.
+    model : OctNetFusion, optional
+        Default :func:`pretrained` ``("octnetfusion-32")``.
+
+    Returns
+    -------
+    (OctNetFusion, FusionOutput)
+        The network on the pyramid ending at R (the shifted one) and its outputs (batch 1).
+
+    Raises
+    ------
+    ValueError
+        On a resolution the pyramid cannot reach, or as the encodings for bad depth maps.
+
+    Thesis: §4.4.4.1, Fig. 4.27; §4.3.2, Fig. 4.11 (structures predicted at test time)
+    """
+    from thesislib.fusion import encodings as _enc
+    from thesislib.fusion import grid as _grid
+    from thesislib.fusion.train import _pyramid, normalize_encoding
+
+    if model is None:
+        if "default" not in _CACHE:
+            _CACHE["default"] = pretrained()
+        model = _CACHE["default"]
+    r = _grid.check_resolution(resolution)
+    n_lev = len(model.resolutions)
+    levels = [r // 2 ** (n_lev - 1 - l) for l in range(n_lev)]
+    if levels[0] * 2 ** (n_lev - 1) != r or levels[0] < 8 or levels[0] % 2 ** model.depth:
+        raise ValueError(f"resolution: {r} is not reachable by a {n_lev}-level pyramid "
+                         f"(coarsest level {r / 2 ** (n_lev - 1):g} must be a multiple of 8 and of {2 ** model.depth})")
+    net = model if tuple(levels) == model.resolutions else _shifted(model, levels)
+    enc = getattr(model, "train_config", {}).get("encoding", "tsdf")
+    x = normalize_encoding(_enc.encode(depths, cameras, r, enc), enc, _grid.truncation(r))
+    xs = _pyramid({r: x}, levels)
+    return net, net.predict([v[None] for v in xs])
+
+
 def fuse(depths, cameras, resolution: int, model: OctNetFusion | None = None) -> torch.Tensor:
     """OctNetFusion as a fusion method of :func:`thesislib.fusion.evaluate.evaluate_mesh`.
 
@@ -760,25 +813,10 @@ def fuse(depths, cameras, resolution: int, model: OctNetFusion | None = None) ->
 
     Thesis: §4.4.4.4, Table 4.2 (OctNetFusion beside VolFus and TV-L1)
     """
-    from thesislib.fusion import encodings as _enc
     from thesislib.fusion import grid as _grid
-    from thesislib.fusion.train import _pyramid, normalize_encoding
 
-    if model is None:
-        if "default" not in _CACHE:
-            _CACHE["default"] = pretrained()
-        model = _CACHE["default"]
-    r = _grid.check_resolution(resolution)
-    n_lev = len(model.resolutions)
-    levels = [r // 2 ** (n_lev - 1 - l) for l in range(n_lev)]
-    if levels[0] * 2 ** (n_lev - 1) != r:
-        raise ValueError(f"fuse: resolution {r} is not reachable by a {n_lev}-level pyramid")
-    net = model if tuple(levels) == model.resolutions else _shifted(model, levels)
-    enc = getattr(model, "train_config", {}).get("encoding", "tsdf")
-    x = normalize_encoding(_enc.encode(depths, cameras, r, enc), enc, _grid.truncation(r))
-    xs = _pyramid({r: x}, levels)
-    out = net.predict([v[None] for v in xs])
-    return net.reconstruction(out.final.dense[0, 0]).double() * _grid.truncation(r)
+    net, out = fuse_levels(depths, cameras, resolution, model)
+    return net.reconstruction(out.final.dense[0, 0]).double() * _grid.truncation(resolution)
 
 
 def _shifted(model: OctNetFusion, levels) -> OctNetFusion:
