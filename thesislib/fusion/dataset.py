@@ -178,8 +178,8 @@ def sample_inputs(mesh, name: str, n_views: int = 4, sigma: float = 0.02, seed: 
     :data:`MAX_VIEWS` stored views, with the noise of Eq. (4.21) drawn from :func:`sample_seed`;
     only these views are rendered.
 
-    .. math:: d_n^{(i)} = d^{(i)}\bigl(1 + \mathcal{N}(0, \sigma^2)\bigr), \quad
-              i \in \text{input\_view\_indices}(N, s_{\text{shape}})
+    .. math:: d_n^{(i)} = d^{(i)}\\bigl(1 + \\mathcal{N}(0, \\sigma^2)\\bigr), \\quad
+              i \\in \\text{input\\_view\\_indices}(N, s_{\\text{shape}})
 
     Parameters
     ----------
@@ -188,7 +188,7 @@ def sample_inputs(mesh, name: str, n_views: int = 4, sigma: float = 0.02, seed: 
     name : str
         Shape name (seeds the sample).
     n_views : int
-        :math:`N \le` :data:`MAX_VIEWS`.
+        :math:`N \\le` :data:`MAX_VIEWS`.
     sigma : float
         Noise of Eq. (4.21).
     seed : int

@@ -733,7 +733,7 @@ def fuse_levels(depths, cameras, resolution: int, model: OctNetFusion | None = N
     per-level predictions and predicted structures :math:`(R_l, S_l)` of Fig. 4.27 instead of the
     finest TSDF only:
 
-    .. math:: (R_l, S_l)_{l=0}^{L-1}, \qquad S_{l+1} = \mathrm{split}_\tau(\mathrm{unpool}(R_l))
+    .. math:: (R_l, S_l)_{l=0}^{L-1}, \\qquad S_{l+1} = \\mathrm{split}_\\tau(\\mathrm{unpool}(R_l))
 
     Parameters
     ----------
