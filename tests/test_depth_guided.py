@@ -306,3 +306,28 @@ def test_edge_band_of_a_step_and_its_errors():
         guided.edge_band(t, jump=0.0)
     with pytest.raises(ValueError, match="shape"):
         guided.edge_band(t, v[:, :5])
+
+
+def test_shipped_guided_x4_on_a_map_it_never_saw():
+    """Half-size Moebius (other size, half-size disparity units, 8-bit colour guide, holes)."""
+    from thesislib import data
+    from thesislib.depth import degrade, evaluate, upsample
+    try:
+        model = inference.pretrained("guided-x4")
+    except Exception as exc:  # pragma: no cover - before the weights are shipped
+        pytest.skip(f"guided-x4 not shipped: {exc}")
+    s = data.load_middlebury2005("moebius", size="half", view="left")
+    H, W = (np.array(s.disparity.shape) // 4) * 4
+    t, v, g = s.disparity[:H, :W], s.valid[:H, :W], s.left[:H, :W]
+    # the benchmark's noise model on half-size disparities (32-109 px: noisier than training)
+    lr = degrade(np.where(v, t, np.median(t[v])), 4, "benchmark", rng=0, quantize=True)
+    est = inference.super_resolve(model, lr, 4, guide=g)
+    assert est.shape == (H, W) and np.isfinite(est).all()
+    bic = evaluate(upsample(lr, 4, "bicubic"), t, v)
+    net = evaluate(inference.super_resolve(inference.pretrained("net-x4"), lr, 4), t, v)
+    got = evaluate(est, t, v)
+    assert got["MAE"] < 0.5 * bic["MAE"] and got["RMSE"] < 0.5 * bic["RMSE"]
+    assert got["MAE"] < 1.1 * net["MAE"]  # measured: 2.08 against the Net's 2.13
+    # in metres (value range far from the training range) the estimate scales back
+    est_m = inference.super_resolve(model, lr / 100.0, 4, guide=g)
+    assert np.median(np.abs(est_m * 100.0 - est)) < 0.2

@@ -31,6 +31,7 @@ PRETRAINED: dict[str, str] = {
     "net-x2-nf": "weights/net-x2-nf.pt",
     "net-x4-nf": "weights/net-x4-nf.pt",
     "pdnet-x4": "weights/pdnet-x4.pt",
+    "guided-x4": "weights/guided-x4.pt",
 }
 
 
@@ -283,7 +284,9 @@ def pretrained(name: str = "net-x4", *, root: str | os.PathLike | None = None):
         ×2, Huber loss, mostly noisy inputs, Table 3.7; ``"net-x4-nf"``, ``"net-x2-nf"``: the same
         fine-tuned on noise-free nearest-neighbour inputs, Table 3.6; ``"pdnet-x4"``: PD-Net,
         the ×4 Net + NLHuber_7-L2 trained end to end,
-        :mod:`thesislib.depth.pdnet`; cards in ``data/weights/<name>.md``).
+        :mod:`thesislib.depth.pdnet`; ``"guided-x4"``: Guided Inverse Net(3), the ×4 Net with a
+        guidance network (:mod:`thesislib.depth.guided`, needs ``guide=`` in
+        :func:`super_resolve`); cards in ``data/weights/<name>.md``).
     root : path-like, optional
         Data folder (see :func:`thesislib.data.data_dir`).
 
