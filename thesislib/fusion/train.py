@@ -303,8 +303,12 @@ class FusionTrainConfig:
         """Run name, e.g. ``octnetfusion-tsdf-r16-32-w8-s0``."""
         return f"octnetfusion-{self.encoding}-r{'-'.join(map(str, self.levels))}-w{self.width}-s{self.seed}-{self.data}"
 
-    #: Fields a checkpoint must share to be resumed (all but epochs, max_steps, ckpt_every).
-    resume_key = _octree_train.TrainConfig.resume_key
+    def resume_key(self) -> dict:
+        """The fields a checkpoint must share to be resumed (all but epochs, max_steps, ckpt_every)."""
+        d = dataclasses.asdict(self)
+        for k in ("epochs", "max_steps", "ckpt_every"):
+            d.pop(k)
+        return d
 
 
 def build_model(cfg: FusionTrainConfig) -> onf.OctNetFusion:
