@@ -376,3 +376,15 @@ def test_fuse_levels_is_fuse_with_every_level_and_predicted_structures():
     assert torch.equal(s.trees, out.levels[1].octree.trees)
     with pytest.raises(ValueError, match="resolution: 8 is not reachable"):
         onf.fuse_levels(depths, cams, 8, model=m)
+
+
+@pytest.mark.parametrize("tau", [0.0, 1.0, 1.5, 2.0 ** 0.5, 3.0, 4.0, 4.7])
+def test_surface_band_without_a_distance_transform_is_the_reference_band(tau):
+    rng = np.random.default_rng(int(tau * 10))
+    for kind, thr in (("tsdf", 0.0), ("occupancy", 0.5)):
+        v = rng.normal(0, 1, (2, 16, 16, 24)).cumsum(axis=3) * 0.3        # smooth-ish fields with surfaces
+        v[1] = 1.0                                                          # a sample without a surface
+        got = onf._surface_band(v, tau, kind, thr)
+        want = ref.surface_band(v, tau, kind, thr)
+        assert np.array_equal(got, want), (kind, tau)
+        assert not got[1].any()

@@ -269,7 +269,8 @@ def next_structure(values: torch.Tensor, structure: fast.GridOctree, tau: float 
 
     Unpooling makes every cell of :math:`S_l` one level shallower on the doubled grid
     (Eq. 4.14); every cell within Euclidean distance τ (voxels of level l+1) of the surface of
-    :math:`Y_l` — its zero level set for a TSDF, the 0.5 level of the occupancy probability
+    :math:`Y_l` (the band of :func:`thesislib.octree.fast.split_surface`, computed without its dense
+    distance transform) — its zero level set for a TSDF, the 0.5 level of the occupancy probability
     (``output="occupancy"``; pass probabilities) — is split to the finest level. With the
     ground truth :math:`Y_l = T_l` this is the teacher-forced structure, with the prediction
     :math:`Y_l = R_l` the test-time one. Not differentiable (a discrete decision).
@@ -303,9 +304,43 @@ def next_structure(values: torch.Tensor, structure: fast.GridOctree, tau: float 
     y = _dense5(values, "values", "next_structure", structure.dense_shape[0], structure.dense_shape[2])
     if y.shape[1] != 1:
         raise ValueError(f"next_structure: values needs 1 channel, got {y.shape[1]}")
-    o = fast.ten2oc(y.detach().to(torch.float32).contiguous(), structure, "avg")
+    o = fast.grid_unpool(fast.ten2oc(y.detach().to(torch.float32).contiguous(), structure, "avg"))
     kind, thr = _surface_kind(output)
-    return fast.split_surface(fast.grid_unpool(o), tau, kind, thr)
+    band = _surface_band(fast.to_dense(o)[:, 0].numpy(), tau, kind, thr)
+    return fast.split_by_mask(o, torch.from_numpy(band))
+
+
+def _surface_band(values, tau: float, kind: str, threshold: float):
+    """``reference.surface_band`` (voxels within Euclidean distance τ of a surface voxel) without a
+    distance transform: the OR of the surface mask shifted by every integer offset of norm <= τ.
+
+    The same set as scipy's ``distance_transform_edt(~surface) <= tau`` (the distance between voxel
+    centres is the norm of an integer offset; the test is the same float ``sqrt(|o|^2) <= tau``), in
+    bool arrays: at 128³ about 10 MB instead of the transform's 130 MB (float64 distances and indices),
+    the largest transient of an OctNetFusion training step.
+    """
+    import numpy as np
+
+    from thesislib.octree.reference.structure import surface_mask
+
+    surf = surface_mask(values, kind, threshold)
+    band = np.zeros_like(surf)
+    t = int(np.floor(tau))
+    n = surf.shape[1:]
+
+    def sl(d: int, size: int, dst: bool) -> slice:
+        return slice(max(0, -d), size - max(0, d)) if dst else slice(max(0, d), size - max(0, -d))
+
+    for dz in range(-t, t + 1):
+        for dy in range(-t, t + 1):
+            for dx in range(-t, t + 1):
+                if np.sqrt(float(dz * dz + dy * dy + dx * dx)) > tau:
+                    continue
+                d = (dz, dy, dx)
+                dst = (slice(None),) + tuple(sl(o, m, True) for o, m in zip(d, n))
+                src = (slice(None),) + tuple(sl(o, m, False) for o, m in zip(d, n))
+                band[dst] |= surf[src]
+    return band
 
 
 def _dense5(x, name: str, func: str, n: int | None = None, r: int | None = None) -> torch.Tensor:
