@@ -331,3 +331,21 @@ def test_shipped_guided_x4_on_a_map_it_never_saw():
     # in metres (value range far from the training range) the estimate scales back
     est_m = inference.super_resolve(model, lr / 100.0, 4, guide=g)
     assert np.median(np.abs(est_m * 100.0 - est)) < 0.2
+
+
+def test_cli_builds_a_guided_pdnet_from_a_guided_checkpoint(tmp_path):
+    """`python -m thesislib.depth.guided` (a __main__ copy of the module) with init = guided run."""
+    import subprocess
+    import sys
+
+    import yaml
+    guided.train_guided(_tiny(tmp_path, out="g", epochs=1), progress=False)
+    pd = {"n_iter": 2, "variational": {"lam": 50.0, "eps": 0.01, "ratio": 10.0}, "sigma_g": 0.2}
+    cfg = _tiny(tmp_path, out="pd0", epochs=0, pd=pd, init=tmp_path / "g" / "best.pt")
+    (tmp_path / "pd.yaml").write_text(yaml.safe_dump(cfg))
+    r = subprocess.run([sys.executable, "-m", "thesislib.depth.guided", "train", "--config",
+                        str(tmp_path / "pd.yaml")], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    hist = __import__("json").loads((tmp_path / "pd0" / "history.json").read_text())["history"]
+    assert [h["epoch"] for h in hist] == [0]  # epochs: 0 evaluates the untrained PD-Net* only
+    assert isinstance(inference.load_model(tmp_path / "pd0" / "best.pt"), GuidedPDNet)

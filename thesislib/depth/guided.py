@@ -921,6 +921,8 @@ def train_guided(config, *, resume: bool = True, progress: bool = True,
                         "seconds": round(time.time() - t0, 2)})
         best = {"epoch": 0, "metrics": m0}
         save_best(0, m0)
+        _atomic_text(json.dumps({"history": history, "best": best}, indent=1),
+                     out / "history.json")  # epochs: 0 evaluates the untrained model only
         if progress:
             print(json.dumps(history[-1]), flush=True)
     b = int(cfg["batch_size"])
@@ -1115,11 +1117,11 @@ def run_guided_tables(configs: dict, out_json, *, progress: bool = True,
             from .inference import PRETRAINED, load_model, pretrained
             init = cfg["init"]
             net = pretrained(init) if init in PRETRAINED else load_model(init)
-            if not isinstance(net, _Guided):
+            if not getattr(net, "takes_guide", False):
                 todo.append(("Net", net, hist["history"][0], 0, 0))
         if cfg["pd"] and "Net+PD*" not in res["rows"]:
             todo.append(("Net+PD*", build_guided(cfg).eval(), hist["history"][0], 0, 0))
-        if label not in res["rows"]:
+        if label not in res["rows"] and label != "Net+PD*":
             best = hist["best"]
             todo.append((label, load_guided(run / "best.pt"), best["metrics"], best["epoch"],
                          len(hist["history"]) - 1))
@@ -1265,4 +1267,8 @@ def main(argv=None) -> int:
 
 if __name__ == "__main__":
     import sys
-    sys.exit(main())
+
+    # run the imported module's main, not this __main__ copy: classes of the checkpoints that
+    # thesislib.depth.inference loads must be the ones isinstance() checks here
+    from thesislib.depth.guided import main as _main
+    sys.exit(_main())
