@@ -147,3 +147,32 @@ def test_pretrained_models_load_in_eval_mode_and_classify_in_any_pose_and_scale(
     with pytest.raises(TypeError, match="Trimesh"):
         models.classify(model, [np.zeros((3, 3))])
     assert models.classify(model, trimesh.creation.box((1.0, 2.0, 0.5)))[0] in modelnet.CLASSES
+
+
+@pytest.mark.parametrize("name", sorted(n for n in models.PRETRAINED if "orientation" in n))
+def test_shipped_orientation_nets_on_rotations_and_units_they_never_saw(name):
+    """Generality: test chairs under fresh rotations (another seed than the test set's), in other units."""
+    from thesislib.octree import modelnet
+
+    model = models.pretrained(name)
+    R = model.resolution
+    chairs = modelnet.shapes("test", classes=("chair",))[::5]                 # 5 unseen chairs
+    qs = modelnet.random_orientations(2 * len(chairs), seed=12345, max_angle=15.0)
+    meshes = {s.name: modelnet.load_off(raw, s.member) for s, raw in modelnet.read_member(chairs)}
+    octs, moved = [], []
+    for k, q in enumerate(qs):
+        m = meshes[chairs[k // 2].name]
+        octs.append(modelnet.octree(m, R, modelnet.quat_to_matrix(q)))
+        m2 = m.copy()
+        m2.apply_scale(0.01)                                                   # other units, far away
+        m2.apply_translation([250.0, -3.0, 40.0])
+        moved.append(modelnet.octree(m2, R, modelnet.quat_to_matrix(q)))
+    with torch.no_grad():
+        pred = model(modelnet.batch_octrees(octs)).double().numpy()
+        pred_moved = model(modelnet.batch_octrees(moved)).double().numpy()
+    np.testing.assert_allclose(np.linalg.norm(pred, axis=1), 1.0, atol=1e-5)    # unit quaternions
+    err = modelnet.angular_error(pred, qs, degrees=True)
+    ident = modelnet.angular_error(np.tile([1.0, 0, 0, 0], (len(qs), 1)), qs, degrees=True)
+    assert np.mean(err) < 0.75 * np.mean(ident), (np.mean(err), np.mean(ident))
+    # normalisation into the grid: scale and position do not change the input, hence not the estimate
+    assert np.mean(modelnet.angular_error(pred_moved, pred, degrees=True)) < 0.5

@@ -457,6 +457,8 @@ PRETRAINED: dict[str, dict] = {
                                             resolution=16, arch="octnet"),
     "modelnet10-chair-orientation-32": dict(file="octnet/modelnet10-chair-orientation-32.pt", task="orientation",
                                             resolution=32, arch="octnet"),
+    "modelnet10-chair-orientation-64": dict(file="octnet/modelnet10-chair-orientation-64.pt", task="orientation",
+                                            resolution=64, arch="octnet"),
     "facade-unet-64": dict(file="octnet/facade-unet-64.pt", task="segmentation", resolution=64, arch="octnet"),
 }
 
