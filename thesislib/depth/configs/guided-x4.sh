@@ -1,6 +1,6 @@
 #!/bin/bash
 # Reproduces data/weights/guided-x4.pt (Guided Inverse Net(3) x4, thesis §3.4.6), its card
-# data/weights/guided-x4.md and data/results/guided-x4.json (Tables 3.9/3.10 rows at our scale).
+# data/weights/guided-x4.md, data/results/guided-x4.json and guided-pd-x4.json (Tables 3.9/3.10 rows at our scale).
 # Needs data/weights/net-x4.pt. One thread, ~40 min on a loaded 2-core machine.
 # 1. Training data: the Mitsuba renders v1 with their intensity images (the guides):
 #      python -m thesislib.depth.render --n 25 --size 622 810 --split val --seed 0 --spp 4 --threads 1 --out $HOME/.cache/thesislib/renders/v1
@@ -20,3 +20,6 @@ python -m thesislib.depth.guided export --run $HOME/.cache/thesislib/train/guide
 python -m thesislib.depth.guided card --weights data/weights/guided-x4.pt --results data/results/guided-x4.json \
   --out data/weights/guided-x4.md --notes $C/guided-x4-card.txt \
   --command "bash thesislib/depth/configs/guided-x4.sh (python -m thesislib.depth.guided train --config thesislib/depth/configs/guided-x4.yaml; ... tables; ... export --name guided-x4; ... card)"
+# 6. Net+PD* (Table 3.10): the shipped guided-x4 + untrained NLHuber_7-L2 with guide weights (epochs: 0)
+python -m thesislib.depth.guided train --config $C/guided-pd-x4.yaml
+python -m thesislib.depth.guided tables --rows "Net+PD*=$C/guided-pd-x4.yaml" --out data/results/guided-pd-x4.json
