@@ -53,7 +53,7 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     >>> target.read_text()
     'epoch 4'
 
-    Thesis: infrastructure (no equation)
+    Thesis: §3.4.1, §4.4 (checkpoints and caches of the training runs; infrastructure, no equation)
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -89,7 +89,7 @@ def write_bytes(path: str | os.PathLike, payload: bytes) -> Path:
     TypeError
         If ``payload`` is not bytes-like.
 
-    Thesis: infrastructure (no equation)
+    Thesis: §3.4.1, §4.4 (checkpoints and caches of the training runs; infrastructure, no equation)
     """
     if not isinstance(payload, (bytes, bytearray, memoryview)):
         raise TypeError(f"write_bytes: payload must be bytes, got {type(payload).__name__}")
@@ -116,7 +116,7 @@ def write_text(path: str | os.PathLike, text: str) -> Path:
     TypeError
         If ``text`` is not a str.
 
-    Thesis: infrastructure (no equation)
+    Thesis: §3.4.1, §4.4 (checkpoints and caches of the training runs; infrastructure, no equation)
     """
     if not isinstance(text, str):
         raise TypeError(f"write_text: text must be a str, got {type(text).__name__}")
@@ -143,7 +143,7 @@ def write_json(path: str | os.PathLike, obj: Any, *, indent: int = 1,
     TypeError
         If ``obj`` is not JSON-serialisable (nothing is written).
 
-    Thesis: infrastructure (no equation)
+    Thesis: §3.4.1, §4.4 (checkpoints and caches of the training runs; infrastructure, no equation)
     """
     return write_text(path, json.dumps(obj, indent=indent, sort_keys=sort_keys) + "\n")
 
@@ -161,7 +161,7 @@ def save_torch(obj: Any, path: str | os.PathLike) -> Path:
     -------
     pathlib.Path
 
-    Thesis: infrastructure (no equation)
+    Thesis: §3.4.1, §4.4 (checkpoints and caches of the training runs; infrastructure, no equation)
     """
     import io
 

@@ -56,6 +56,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from thesislib.atomic import save_torch, write_json, write_text
+
 from .networks import MSRCNN, _check_input, _conv, _init, _mark_output, bicubic
 
 __all__ = ["GUIDED", "guide_intensity", "check_guide", "GuidedStageNet", "GuidedInverseNet",
@@ -864,7 +866,7 @@ def train_guided(config, *, resume: bool = True, progress: bool = True,
     from pathlib import Path
 
     from .patches import load_maps, make_patches
-    from .train import _atomic_save, _atomic_text, loss_fn, resolve_files
+    from .train import loss_fn, resolve_files
     cfg = load_guided_config(config)
     tc = cfg["train_cfg"]
     torch.set_num_threads(int(cfg["threads"]))
@@ -902,8 +904,8 @@ def train_guided(config, *, resume: bool = True, progress: bool = True,
     start = 0
 
     def save_best(epoch, metrics):
-        _atomic_save({"model": model.state_dict(), "epoch": epoch, "val": metrics, **info},
-                     out / "best.pt")
+        save_torch({"model": model.state_dict(), "epoch": epoch, "val": metrics, **info},
+                   out / "best.pt")
 
     if resume and ck.is_file():
         state = torch.load(ck, map_location="cpu", weights_only=False)
@@ -921,8 +923,8 @@ def train_guided(config, *, resume: bool = True, progress: bool = True,
                         "seconds": round(time.time() - t0, 2)})
         best = {"epoch": 0, "metrics": m0}
         save_best(0, m0)
-        _atomic_text(json.dumps({"history": history, "best": best}, indent=1),
-                     out / "history.json")  # epochs: 0 evaluates the untrained model only
+        write_json(out / "history.json", {"history": history, "best": best})
+        # epochs: 0 evaluates the untrained model only
         if progress:
             print(json.dumps(history[-1]), flush=True)
     b = int(cfg["batch_size"])
@@ -964,11 +966,10 @@ def train_guided(config, *, resume: bool = True, progress: bool = True,
         if metrics["MAE"] < best["metrics"]["MAE"]:
             best = {"epoch": epoch + 1, "metrics": metrics}
             save_best(epoch + 1, metrics)
-        _atomic_save({"model": model.state_dict(), "optimizer": opt.state_dict(),
-                      "epoch": epoch + 1, "history": history, "best": best,
-                      "fingerprint": fingerprint}, ck)
-        _atomic_text(json.dumps({"history": history, "best": best}, indent=1),
-                     out / "history.json")
+        save_torch({"model": model.state_dict(), "optimizer": opt.state_dict(),
+                    "epoch": epoch + 1, "history": history, "best": best,
+                    "fingerprint": fingerprint}, ck)
+        write_json(out / "history.json", {"history": history, "best": best})
         if progress:
             print(json.dumps(row), flush=True)
         if stop_after_epoch is not None and epoch + 1 >= stop_after_epoch:
@@ -1100,7 +1101,6 @@ def run_guided_tables(configs: dict, out_json, *, progress: bool = True,
     import os
     from pathlib import Path
 
-    from .train import _atomic_text
     out_json = Path(out_json)
     res = json.loads(out_json.read_text()) if out_json.is_file() else {"rows": {}}
     res.update({"thesis_table_3_9": THESIS_TABLE_3_9,
@@ -1135,7 +1135,7 @@ def run_guided_tables(configs: dict, out_json, *, progress: bool = True,
                                 "steps": sum(r["steps"] for r in h),
                                 "seconds": round(sum(r["seconds"] for r in h), 1),
                                 "params": sum(p.numel() for p in model.parameters())}
-            _atomic_text(json.dumps(res, indent=1, sort_keys=True), out_json)
+            write_json(out_json, res, sort_keys=True)
             if progress:
                 print(lab, "val MAE", round(val["MAE"], 4), "test MAE",
                       round(res["rows"][lab]["test"]["mean"]["MAE"], 4), flush=True)
@@ -1170,7 +1170,6 @@ def write_guided_card(weights, table_json, out_md, *, command: str, notes: str =
     import json
     from pathlib import Path
 
-    from .train import _atomic_text
     w = torch.load(weights, map_location="cpu", weights_only=False)
     tab = json.loads(Path(table_json).read_text())
     cfg, hist, spec = w["config"], w["history"], w["spec"]
@@ -1217,7 +1216,7 @@ def write_guided_card(weights, table_json, out_md, *, command: str, notes: str =
     if notes:
         lines += ["", "## Reduced from the thesis", "", notes.strip()]
     text = "\n".join(lines) + "\n"
-    _atomic_text(text, Path(out_md))
+    write_text(out_md, text)
     return text
 
 
@@ -1225,6 +1224,16 @@ def main(argv=None) -> int:
     """Command line: ``python -m thesislib.depth.guided {train,tables,export,card} ...``.
 
     .. math:: \\text{config} \\mapsto \\text{results under data/}
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        The arguments (default: ``sys.argv[1:]``).
+
+    Returns
+    -------
+    int
+        The exit status, 0.
 
     Thesis: §3.4.6 (Tables 3.9, 3.10)
     """

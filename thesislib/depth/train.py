@@ -46,7 +46,7 @@ import torch
 import torch.distributed as dist
 import torch.nn.functional as F
 
-from thesislib.atomic import save_torch, write_json, write_text
+from thesislib.atomic import save_torch, write_json
 
 from .metrics import evaluate
 from .thesis_tables import COLUMNS
@@ -240,14 +240,6 @@ def loss_fn(name: str, f: torch.Tensor, t: torch.Tensor, valid: torch.Tensor | N
 
 
 # ------------------------------------------------------------------------------ helpers
-def _atomic_save(obj, path: Path) -> None:  # the guided trainer's import (thesislib.depth.guided)
-    save_torch(obj, path)
-
-
-def _atomic_text(text: str, path: Path) -> None:  # the guided trainer's import
-    write_text(path, text)
-
-
 def _model_spec(cfg: dict) -> dict:
     spec = dict(cfg["model"])
     spec["factor"] = cfg["factor"]
