@@ -27,15 +27,14 @@ from __future__ import annotations
 import argparse
 import functools
 import json
-import os
 import sys
-import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 import torch
 
+from thesislib.atomic import write_json
 from thesislib.fusion import dataset as _ds
 from thesislib.fusion import encodings as _enc
 from thesislib.fusion import evaluate as _ev
@@ -212,15 +211,6 @@ def tune_lambda(files, resolution: int, lambdas=LAMBDAS, n_iter: int = N_ITER, l
             "shapes": [Path(f).stem for f in files]}
 
 
-def _write_json(obj, path: Path) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-", suffix=".json")
-    with os.fdopen(fd, "w") as fh:
-        json.dump(obj, fh, indent=1, sort_keys=True)
-        fh.write("\n")
-    os.replace(tmp, path)
-
-
 def _summary(per_shape: dict) -> dict:
     """Means over shapes: {R: {method: {"N,sigma": [mae, rmse, iou, n_shapes]}}}."""
     acc: dict = {}
@@ -280,7 +270,7 @@ def run(root=None, out="data/results/fusion", n_val: int = 2, tvl1_shapes: int =
     if "tuning" not in state:
         val = [f for c in classes for f in _ds.list_samples(root, "train", [c])[:n_val]]
         state["tuning"] = {str(r): tune_lambda(val, r, lambdas, n_iter, log=log) for r in resolutions}
-        _write_json(state, path)
+        write_json(path, state, sort_keys=True)
     lam = {r: state["tuning"][str(r)]["lambda"] for r in resolutions}
     state.setdefault("per_shape", {})
     tv_names = {f.stem for c in classes for f in _ds.list_samples(root, "test", [c])[:tvl1_shapes]}
@@ -314,7 +304,7 @@ def run(root=None, out="data/results/fusion", n_val: int = 2, tvl1_shapes: int =
                              "camera_radius_m": _views.RADIUS,
                              "command": "python -m thesislib.fusion.baselines", "dataset": _ds.CODE_VERSION}
         state["thesis"] = THESIS
-        _write_json(state, path)
+        write_json(path, state, sort_keys=True)
         log(f"{f.stem} {rec['seconds']:.1f}s")
     return state
 

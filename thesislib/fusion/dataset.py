@@ -282,9 +282,9 @@ def _save_atomic(obj, path: Path) -> None:
     (``torch.save`` to a path names the zip archive's folder after the file, so saving to a
     random temporary name and renaming gave different bytes for the same sample.)
     """
-    from thesislib.octree.train import _torch_bytes, atomic_write_bytes
+    from thesislib.atomic import save_torch
 
-    atomic_write_bytes(path, _torch_bytes(obj))
+    save_torch(obj, path)
 
 
 #: Settings of ``meta`` that a resumed build must share with the files already there.

@@ -39,7 +39,8 @@ import torch.nn.functional as F
 from thesislib.fusion import octnetfusion as onf
 from thesislib.octree import fast
 from thesislib.octree import train as _octree_train
-from thesislib.octree.train import _torch_bytes, atomic_write_bytes, batch_order
+from thesislib.atomic import save_torch, write_json
+from thesislib.octree.train import batch_order
 
 from thesislib.fusion.encodings import CHANNELS, ENCODINGS
 
@@ -400,8 +401,8 @@ def train(cfg: FusionTrainConfig, samples: Sequence[dict], ckpt_dir=None, progre
 
     def save():
         if ck_path is not None:
-            atomic_write_bytes(ck_path, _torch_bytes(dict(key=cfg.resume_key(), model=model.state_dict(),
-                                                          opt=opt.state_dict(), state=state)))
+            save_torch(dict(key=cfg.resume_key(), model=model.state_dict(), opt=opt.state_dict(),
+                            state=state), ck_path)
 
     n = len(samples)
     t_start = time.perf_counter() - state["elapsed"]
@@ -574,11 +575,10 @@ def save_weights(model: onf.OctNetFusion, cfg: FusionTrainConfig, state: dict, p
     """
     import hashlib
 
-    payload = _torch_bytes(dict(state_dict={k: v.float() for k, v in model.state_dict().items()},
-                                model=model.config(), train=dataclasses.asdict(cfg),
-                                history=state["history"], train_seconds=state["elapsed"], steps=state["steps"]))
-    atomic_write_bytes(Path(path), payload)
-    return hashlib.sha256(payload).hexdigest()
+    save_torch(dict(state_dict={k: v.float() for k, v in model.state_dict().items()},
+                    model=model.config(), train=dataclasses.asdict(cfg),
+                    history=state["history"], train_seconds=state["elapsed"], steps=state["steps"]), path)
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
 def load_weights(path) -> onf.OctNetFusion:
@@ -721,7 +721,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 octnetfusion={k: ev[k] for k in ("mae", "rmse", "iou", "leaf_ratio")},
                 volfus={k: bl["volfus"][k] for k in ("mae", "rmse", "iou")},
                 per_shape=dict(octnetfusion=ev["per_shape"], volfus=bl["volfus"]["per_shape"]))
-        atomic_write_bytes(Path(a.results), json.dumps(res, indent=1).encode())
+        write_json(a.results, res)
         print(json.dumps(res["table"], indent=1))
         return 0
     if a.evaluate_weights:
@@ -735,13 +735,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         res.update(weights=str(a.evaluate_weights), levels=list(a.levels), encoding=enc,
                    test_names=[s["name"] for s in test_set], config=ck["train"], history=ck["history"],
                    train_seconds=ck["train_seconds"], steps=ck["steps"])
-        atomic_write_bytes(Path(a.eval_json), json.dumps(res, indent=1).encode())
+        write_json(a.eval_json, res)
         print({k: round(res[k], 3) for k in ("mae", "rmse", "iou", "leaf_ratio")})
         return 0
     if a.baselines_json:
         res = baseline_metrics("test", max(a.levels), a.test_classes, a.tvl1_lambda, 700, limit=a.n_test,
                                with_tvl1=not a.no_tvl1)
-        atomic_write_bytes(Path(a.baselines_json), json.dumps(res, indent=1).encode())
+        write_json(a.baselines_json, res)
         print({k: {m: round(v[m], 3) for m in ("mae", "rmse", "iou")} for k, v in res.items()})
         return 0
     epochs = a.epochs or [10] + [5] * (len(a.levels) - 1)
@@ -770,7 +770,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         res = evaluate(model, test_set, None if cfg.data == "dataset" else 1.0)
         res.update(config=dataclasses.asdict(cfg), train_seconds=state["elapsed"], steps=state["steps"],
                    history=state["history"], test_names=[s["name"] for s in test_set])
-        atomic_write_bytes(Path(a.eval_json), json.dumps(res, indent=1).encode())
+        write_json(a.eval_json, res)
         log(f"test: MAE {res['mae']:.3f} mm, RMSE {res['rmse']:.3f} mm, IoU {res['iou']:.3f} -> {a.eval_json}")
     return 0
 

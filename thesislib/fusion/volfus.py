@@ -9,14 +9,13 @@ Thesis: §4.4.4.2, Eq. (4.20); §4.4.4.4 (VolFus [45])
 """
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 import torch
 import trimesh
 
+from thesislib.atomic import write_bytes
 from thesislib.fusion import encodings as _enc
 from thesislib.fusion import grid as _grid
 
@@ -155,15 +154,6 @@ def write_mesh(mesh: trimesh.Trimesh, path) -> Path:
     fmt = path.suffix.lower().lstrip(".")
     if fmt not in ("ply", "obj", "off", "stl"):
         raise ValueError(f"path: needs a .ply, .obj, .off or .stl suffix, got {path.name!r}")
-    path.parent.mkdir(parents=True, exist_ok=True)
     data = mesh.export(file_type=fmt)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data.encode() if isinstance(data, str) else data)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    write_bytes(path, data.encode() if isinstance(data, str) else data)
     return path
