@@ -53,7 +53,6 @@ import os
 import re
 import sys
 import tarfile
-import tempfile
 import time
 from dataclasses import dataclass
 from functools import lru_cache
@@ -65,6 +64,7 @@ import torch
 import trimesh
 
 from thesislib import data as _data
+from thesislib.atomic import atomic_path
 from thesislib.octree import fast
 from thesislib.octree.voxelize import DEFAULT_PADDING, normalize_mesh, voxelize_triangles
 
@@ -1157,18 +1157,9 @@ class OctreeCache:
         d = o.data.detach()
         if d.shape[1] != 1 or not bool(((d == 0) | (d == 1)).all()):
             raise ValueError("OctreeCache.store: needs an occupancy octree (one channel, data 0/1)")
-        f = self.file(key)
-        f.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=f.parent, prefix=".tmp-", suffix=".npz")
-        try:
-            with os.fdopen(fd, "wb") as fh:
-                np.savez_compressed(fh, trees=o.trees.numpy(), data=d[:, 0].numpy().astype(np.uint8),
-                                    grid=np.asarray(o.grid, dtype=np.int64))
-            os.replace(tmp, f)
-        except BaseException:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-            raise
+        with atomic_path(self.file(key)) as tmp, open(tmp, "wb") as fh:
+            np.savez_compressed(fh, trees=o.trees.numpy(), data=d[:, 0].numpy().astype(np.uint8),
+                                grid=np.asarray(o.grid, dtype=np.int64))
 
     def get(self, mesh_sha256: str, resolution: int, rotation, build) -> fast.GridOctree:
         """Cached octree, or ``build()`` it, store it and return it."""
@@ -1225,7 +1216,7 @@ def _shipped_pack() -> _Pack:
 
 def pack_items(sets: Sequence[tuple[str, str, int]] = PACK_SETS, seed: int = 0
                ) -> list[tuple[Shape, np.ndarray | None, int]]:
-    """The (shape, rotation, resolution) items of ``(task, split, R)`` sets, as the Datasets list them.
+    r"""The (shape, rotation, resolution) items of ``(task, split, R)`` sets, as the Datasets list them.
 
     Classification: every shape of the split in its canonical pose; orientation: the
     :data:`ORIENTATION_CLASSES` shapes under their 10 seeded random rotations
@@ -1276,7 +1267,7 @@ def _npz_member(zf, name: str, array: np.ndarray) -> None:
 
 def write_pack(out: str | os.PathLike, sets: Sequence[tuple[str, str, int]] = PACK_SETS,
                cache: OctreeCache | str | os.PathLike | None = None, progress: bool = True) -> dict:
-    """Write the occupancy of every octree of ``sets`` into one ``.npz`` (the shipped :data:`PACK`).
+    r"""Write the occupancy of every octree of ``sets`` into one ``.npz`` (the shipped :data:`PACK`).
 
     Each octree's occupancy grid (the finest-level leaves, :func:`thesislib.octree.fast.to_dense`
     of an entry of the cache) is stored as ``np.packbits`` of its ``[d, h, w]`` raster, under its
@@ -1334,19 +1325,11 @@ def write_pack(out: str | os.PathLike, sets: Sequence[tuple[str, str, int]] = PA
                 layout="bits_R[i] = np.packbits(occupancy[d, h, w].ravel()); key as OctreeCache.key",
                 command="python -m thesislib.octree.modelnet pack")
     out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=out.parent, prefix=".tmp-", suffix=".npz")
-    try:
-        with os.fdopen(fd, "wb") as fh, zipfile.ZipFile(fh, "w") as zf:
-            for r in sorted(keys):
-                _npz_member(zf, f"keys_{r}", np.array(keys[r], dtype="S64"))
-                _npz_member(zf, f"bits_{r}", np.stack(bits[r]))
-            _npz_member(zf, "meta", np.array(json.dumps(meta, sort_keys=True)))
-        os.replace(tmp, out)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    with atomic_path(out) as tmp, zipfile.ZipFile(tmp, "w") as zf:
+        for r in sorted(keys):
+            _npz_member(zf, f"keys_{r}", np.array(keys[r], dtype="S64"))
+            _npz_member(zf, f"bits_{r}", np.stack(bits[r]))
+        _npz_member(zf, "meta", np.array(json.dumps(meta, sort_keys=True)))
     _shipped_pack.cache_clear()
     return {r: len(v) for r, v in keys.items()}
 

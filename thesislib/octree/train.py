@@ -29,7 +29,6 @@ import datetime as _dt
 import json
 import os
 import sys
-import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -39,6 +38,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from thesislib.atomic import write_bytes as atomic_write_bytes  # the trainers' name for it
 from thesislib.octree import fast
 from thesislib.octree import models
 
@@ -74,7 +74,7 @@ class TrainConfig:
         Stop (with a checkpoint) after this many steps in total — an interruption, for tests.
     lr_drop : tuple of int
         Step decay (annealing at the end of training, §2.3.3): epoch ``e`` (0-based) trains at
-        :math:`\eta\,\gamma^{|\{m \in \text{lr\_drop} : m \le e\}|}` (``()``: constant η, the thesis's protocol).
+        :math:`\\eta\\,\\gamma^{|\\{m \\in \\text{lr\\_drop} : m \\le e\\}|}` (``()``: constant η, the thesis's protocol).
     lr_gamma : float
         γ of the step decay, in (0, 1].
 
@@ -145,7 +145,7 @@ class TrainConfig:
         return d
 
     def lr_at(self, epoch: int) -> float:
-        """Learning rate of epoch ``epoch`` (0-based) under the step decay.
+        r"""Learning rate of epoch ``epoch`` (0-based) under the step decay.
 
         .. math:: \eta_e = \eta\, \gamma^{|\{m \in \text{lr\_drop} : m \le e\}|}
 
@@ -176,33 +176,6 @@ def default_ckpt_dir() -> Path:
     """
     base = os.environ.get("THESISLIB_CACHE")
     return (Path(base) if base else Path.home() / ".cache" / "thesislib") / "octnet-runs"
-
-
-def atomic_write_bytes(path: Path, payload: bytes) -> None:
-    """Write ``payload`` to ``path`` through a temporary file in the same folder and ``os.replace``.
-
-    .. math:: \\text{file} \\leftarrow \\text{payload} \\text{ (all or nothing)}
-
-    Parameters
-    ----------
-    path : pathlib.Path
-    payload : bytes
-
-    Thesis: §4.4.1 (checkpoints of the training runs; infrastructure, no equation)
-    """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(payload)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def _torch_bytes(obj) -> bytes:
