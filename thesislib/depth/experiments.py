@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from thesislib.atomic import save_torch, write_json, write_text
+from thesislib.depth.thesis_tables import COLUMNS as _COLS  # RMSE, MAE, OL>1, OL>5, OL>10
 
 __all__ = ["TABLE_3_1", "TABLE_3_2", "TABLE_3_1_ROWS", "TABLE_3_2_ROWS", "export_weights", "evaluate_noisy",
            "evaluate_noise_free", "evaluate_weights", "run_tables", "write_card", "main"]
@@ -91,7 +92,28 @@ Huber_eps=0.004  3.280 2.093 0.910 0.867 21.712 24.394 1.433 1.108 0.609 0.437
 Huber_eps=0.008  3.297 2.135 0.922 0.883 22.736 25.446 1.378 1.089 0.604 0.453
 Huber_eps=0.016  3.266 2.114 0.960 0.911 25.349 27.587 1.329 1.087 0.582 0.441
 """
-_COLS = ("RMSE", "MAE", "OL>1", "OL>5", "OL>10")
+def _metric_cells(m: dict) -> str:
+    """The five metric columns of a card's table row, ``"x | x | x | x | x"``."""
+    return " | ".join(f"{m[c]:.3f}" for c in _COLS)
+
+
+def _card_training_lines(w: dict, epochs: int, selection: str) -> list[str]:
+    """A card's "epochs run" and "wall time" lines from a checkpoint's history."""
+    hist = w["history"]
+    secs = sum(r.get("seconds", 0.0) for r in hist)
+    return [f"- epochs run: {epochs} ({sum(r['steps'] for r in hist)} steps); selected epoch "
+            f"{w['epoch']} ({selection})",
+            f"- wall time: {secs / 60:.1f} min of training + validation (one thread, on a 2-core "
+            f"machine shared with other jobs)"]
+
+
+def _finish_card(lines: list[str], notes: str, out_md) -> str:
+    """Append the "Reduced from the thesis" section and write the card atomically."""
+    if notes:
+        lines = lines + ["", "## Reduced from the thesis", "", notes.strip()]
+    text = "\n".join(lines) + "\n"
+    write_text(out_md, text)
+    return text
 
 
 def _parse_thesis(text: str) -> dict:
@@ -409,8 +431,7 @@ def write_card(weights, eval_json, out_md, *, command: str, notes: str = "") -> 
     ev = json.loads(Path(eval_json).read_text())
     cfg, hist = w["config"], w["history"]
     f = str(ev["factor"])
-    secs = sum(r.get("seconds", 0.0) for r in hist)
-    fmt = lambda m: " | ".join(f"{m[c]:.3f}" for c in _COLS)  # noqa: E731
+    fmt = _metric_cells
     lines = [f"# {Path(weights).stem}: {w['spec']['name']}({w['spec'].get('n')}, "
              f"{w['spec'].get('up')}{', r' if w['spec'].get('residual') else ''}) x{f}", "",
              f"- file: `data/weights/{Path(weights).name}` (sha256 in `data/MANIFEST.md`)",
@@ -421,10 +442,7 @@ def write_card(weights, eval_json, out_md, *, command: str, notes: str = "") -> 
              f"- network: {w['spec']}, scaling {w['scaling']}",
              f"- data: {len(cfg['train'])} training maps, {len(cfg['val'])} validation maps "
              f"(Mitsuba renders, `thesislib.depth.render`), listed in the config",
-             f"- epochs run: {len(hist)} ({sum(r['steps'] for r in hist)} steps); selected epoch "
-             f"{w['epoch']} (lowest validation {cfg['val_metric']})",
-             f"- wall time: {secs / 60:.1f} min of training + validation (one thread, on a 2-core "
-             f"machine shared with other jobs)", "",
+             *_card_training_lines(w, len(hist), f"lowest validation {cfg['val_metric']}"), "",
              "## Metrics (RMSE, MAE in disparity px; OL>x in %)", "",
              "| set | RMSE | MAE | OL>1 | OL>5 | OL>10 |", "|---|---|---|---|---|---|",
              f"| validation (renders, x{f}, {_degradation_label(cfg.get('val_degradation'))}) | "
@@ -438,11 +456,7 @@ def write_card(weights, eval_json, out_md, *, command: str, notes: str = "") -> 
         for m, r in ev[table].items():
             lines.append(f"- {table} {m}: " + ", ".join(
                 f"{sc} {v['MAE']:.3f}" for sc, v in r[f]["scenes"].items()))
-    if notes:
-        lines += ["", "## Reduced from the thesis", "", notes.strip()]
-    text = "\n".join(lines) + "\n"
-    write_text(out_md, text)
-    return text
+    return _finish_card(lines, notes, out_md)
 
 
 def main(argv=None) -> int:

@@ -56,8 +56,9 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from thesislib.atomic import save_torch, write_json, write_text
+from thesislib.atomic import save_torch, write_json
 
+from .thesis_tables import COLUMNS as _COLS
 from .networks import MSRCNN, _check_input, _conv, _init, _mark_output, bicubic
 
 __all__ = ["GUIDED", "guide_intensity", "check_guide", "GuidedStageNet", "GuidedInverseNet",
@@ -574,7 +575,6 @@ class GuidedPDNet(nn.Module):
 # ------------------------------------------------------------------------------------------
 # the thesis's numbers
 # ------------------------------------------------------------------------------------------
-_COLS = ("RMSE", "MAE", "OL>1", "OL>5", "OL>10")
 
 #: Table 3.9 (×4): ``{row: {"val"|"test": {column: value}}}`` (OCR: "22,565" -> 22.565).
 THESIS_TABLE_3_9 = {
@@ -1172,9 +1172,8 @@ def write_guided_card(weights, table_json, out_md, *, command: str, notes: str =
 
     w = torch.load(weights, map_location="cpu", weights_only=False)
     tab = json.loads(Path(table_json).read_text())
+    from .experiments import _card_training_lines, _finish_card, _metric_cells as fmt
     cfg, hist, spec = w["config"], w["history"], w["spec"]
-    fmt = lambda m: " | ".join(f"{m[c]:.3f}" for c in _COLS)  # noqa: E731
-    secs = sum(r.get("seconds", 0.0) for r in hist)
     frozen = float(cfg["lr_net"]) == 0.0
     n_train = len(load_guided_config({k: cfg[k] for k in GUIDED_TRAIN_DEFAULTS if k in cfg})
                   ["train_cfg"]["train"])
@@ -1196,10 +1195,8 @@ def write_guided_card(weights, table_json, out_md, *, command: str, notes: str =
              f"- data: {n_train} training renders of "
              f"`{cfg['base']}` (depth + intensity guide), its degradations and loss; validation "
              f"on {cfg['val_size']}^2 centre crops of its validation maps",
-             f"- epochs run: {len(hist) - 1} ({sum(r['steps'] for r in hist)} steps); selected "
-             f"epoch {w['epoch']} (lowest validation MAE; epoch 0 = the unguided Net)",
-             f"- wall time: {secs / 60:.1f} min of training + validation (one thread, on a 2-core "
-             f"machine shared with other jobs)", "",
+             *_card_training_lines(w, len(hist) - 1, "lowest validation MAE; epoch 0 = the "
+                                   "unguided Net"), "",
              "## Metrics, x4 (RMSE, MAE in disparity px; OL>x in %)", "",
              "Validation: the renders (benchmark noise). Test: noisy Middlebury (Art, Books, "
              "Moebius; the Park et al. inputs), guide = Rec. 709 luma of the colour view.", "",
@@ -1213,11 +1210,7 @@ def write_guided_card(weights, table_json, out_md, *, command: str, notes: str =
     lines += ["", "Per scene (MAE): " + "; ".join(
         f"{lab}: " + ", ".join(f"{sc} {m['MAE']:.3f}" for sc, m in row["test"]["scenes"].items())
         for lab, row in tab["rows"].items())]
-    if notes:
-        lines += ["", "## Reduced from the thesis", "", notes.strip()]
-    text = "\n".join(lines) + "\n"
-    write_text(out_md, text)
-    return text
+    return _finish_card(lines, notes, out_md)
 
 
 def main(argv=None) -> int:

@@ -40,7 +40,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from thesislib.atomic import save_torch, write_json, write_text
+from thesislib.atomic import save_torch, write_json
 from thesislib.depth.networks import MSRCNN, bicubic
 from thesislib.variational.nonlocal_grad import half_plane_offsets, nonlocal_weights
 from thesislib.variational.unrolled import UnrolledPrimalDual
@@ -936,11 +936,9 @@ def write_pdnet_card(weights, table_json, out_md, *, command: str, notes: str = 
     from pathlib import Path
     w = torch.load(weights, map_location="cpu", weights_only=False)
     tab = json.loads(Path(table_json).read_text())
+    from .experiments import _card_training_lines, _finish_card, _metric_cells as fmt
     cfg, hist = w["config"], w["history"]
     labels = {"net": "Net only", "var": "Var only", "both": "Both"}
-    cols = ("RMSE", "MAE", "OL>1", "OL>5", "OL>10")
-    fmt = lambda m: " | ".join(f"{m[c]:.3f}" for c in cols)  # noqa: E731
-    secs = sum(r.get("seconds", 0.0) for r in hist)
     lines = [f"# {Path(weights).stem}: PD-Net (MSRCNN(5, d, r) + NLHuber_7-L2, K = "
              f"{w['spec']['n_iter']}) x{w['spec']['factor']}", "",
              f"- file: `data/weights/{Path(weights).name}` (sha256 in `data/MANIFEST.md`)",
@@ -953,10 +951,8 @@ def write_pdnet_card(weights, table_json, out_md, *, command: str, notes: str = 
              f"K = {cfg['n_iter']}, W = 1)",
              f"- data: the Net's training and validation maps and degradations "
              f"(`{cfg['base']}`); validation on {cfg['val_size']}^2 centre crops",
-             f"- epochs run: {len(hist) - 1} ({sum(r['steps'] for r in hist)} steps); selected "
-             f"epoch {w['epoch']} (lowest validation MAE; epoch 0 = the untrained Net + PD)",
-             f"- wall time: {secs / 60:.1f} min of training + validation (one thread, on a 2-core "
-             f"machine shared with other jobs)", "",
+             *_card_training_lines(w, len(hist) - 1, "lowest validation MAE; epoch 0 = the "
+                                   "untrained Net + PD"), "",
              "## Metrics (RMSE, MAE in disparity px; OL>x in %)", "",
              "| model | set | RMSE | MAE | OL>1 | OL>5 | OL>10 |", "|---|---|---|---|---|---|---|"]
     for lab, row in tab["rows"].items():
@@ -967,11 +963,7 @@ def write_pdnet_card(weights, table_json, out_md, *, command: str, notes: str = 
     lines += ["", f"Shipped: {labels[cfg['strategy']]}. Final variational parameters: "
               + ", ".join(f"{k} {v:.4g}" for k, v in tab["rows"][labels[cfg["strategy"]]]
                           ["params"].items())]
-    if notes:
-        lines += ["", "## Reduced from the thesis", "", notes.strip()]
-    text = "\n".join(lines) + "\n"
-    write_text(out_md, text)
-    return text
+    return _finish_card(lines, notes, out_md)
 
 
 def main(argv=None) -> int:
