@@ -156,3 +156,24 @@ def test_builder_bad_input(tmp_path):
     with pytest.raises(ValueError, match="encoding"):
         D.FusionSamples("train", 16, encoding="sdf", root=tmp_path)
     assert np.isfinite(D.sample_seed(0, "a"))
+
+
+def test_training_inputs_are_the_pools_of_the_finest_encoding_as_at_test_time(small_pipeline, tmp_path):
+    """dataset_samples feeds every coarser level the 2³ average pool of the finest level's normalised
+    encoding -- what ``octnetfusion.fuse`` feeds at test time -- not the coarser encoding the sample
+    also stores (which is in units of its own truncation and differs)."""
+    from thesislib.fusion import train as T
+
+    root = tmp_path / "run"
+    _build(root, n_train=1, n_test=0, resolutions=(8, 16))
+    s = D.load_sample(D.list_samples(root, "train")[0])
+    (sample,) = T.dataset_samples("train", [8, 16], "tsdf", root=root)
+    x16 = T.normalize_encoding(fast.to_dense(s["inputs"][16]["tsdf"])[0], "tsdf", G.truncation(16))
+    assert torch.equal(sample["inputs"][1], x16)
+    assert torch.equal(sample["inputs"][0], torch.nn.functional.avg_pool3d(x16[None], 2)[0])
+    stored8 = T.normalize_encoding(fast.to_dense(s["inputs"][8]["tsdf"])[0], "tsdf", G.truncation(8))
+    assert not torch.allclose(sample["inputs"][0], stored8, atol=1e-3)   # the stored one is different
+    # the finest target is the stored ground truth in metres; a level without stored inputs is refused
+    assert torch.equal(sample["tsdf_m"], fast.to_dense(s["target"][16])[0, 0].double())
+    with pytest.raises(ValueError, match="finest level 64"):
+        T.dataset_samples("train", [32, 64], "tsdf", root=root)

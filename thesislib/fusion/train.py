@@ -108,11 +108,17 @@ def dataset_samples(split: str, resolutions: Sequence[int], encoding: str = "tsd
                     classes: Sequence[str] | None = None, root=None, limit: int | None = None) -> list[dict]:
     """The fusion dataset's samples as per-level dense network inputs and targets.
 
-    Level r's target is :math:`T_r / \\tau_r` (the ground-truth TSDF in units of its truncation),
-    its input the normalised encoding (:func:`normalize_encoding`); a level coarser than the
-    stored ones is the 2³ average pool of the next finer level (in its units).
+    Level r's target is :math:`T_r / \\tau_r` (the ground-truth TSDF in units of its truncation;
+    a level coarser than the stored ones is the 2³ average pool of the next finer level). The
+    inputs are those of the test-time pass (:func:`thesislib.fusion.octnetfusion.fuse`): the
+    normalised encoding (:func:`normalize_encoding`) at the finest level :math:`R = r_{L-1}` only,
+    and its 2³ average pools for every coarser level, even where the sample stores that level.
+    (A stored coarser encoding is in units of its own, twice as large, truncation and integrates
+    the views on its own grid; feeding it in training or evaluation but the pools at test time
+    gave the 64³ evaluation of the 32³ weights an input unlike the one of ``fuse``.)
 
-    .. math:: (X_l, T_l)_{l = 0..L-1}, \\qquad T_l = \\mathrm{tsdf}_{r_l} / \\tau_{r_l}
+    .. math:: (X_l, T_l)_{l = 0..L-1}, \\qquad X_{L-1} = \\mathrm{enc}_R / \\tau_R, \\quad
+              X_l = \\mathrm{avgpool}_{2^3}(X_{l+1}), \\qquad T_l = \\mathrm{tsdf}_{r_l} / \\tau_{r_l}
 
     Parameters
     ----------
@@ -150,9 +156,12 @@ def dataset_samples(split: str, resolutions: Sequence[int], encoding: str = "tsd
     for p in files[:limit]:
         s = _ds.load_sample(p)
         tg = {int(r): fast.to_dense(o)[0] / _grid.truncation(int(r)) for r, o in s["target"].items()}
-        xs = {int(r): normalize_encoding(fast.to_dense(e[encoding])[0], encoding, _grid.truncation(int(r)))
-              for r, e in s["inputs"].items()}
         rmax = max(resolutions)
+        src = next((r for r in (rmax, 2 * rmax) if r in s["inputs"]), None)
+        if src is None:
+            raise ValueError(f"dataset_samples: {p} stores the inputs at {sorted(s['inputs'])}, neither at the "
+                             f"finest level {rmax} of resolutions {list(resolutions)} nor at {2 * rmax}")
+        xs = {src: normalize_encoding(fast.to_dense(s["inputs"][src][encoding])[0], encoding, _grid.truncation(src))}
         out.append(dict(name=Path(p).stem, cls=Path(p).parent.name, inputs=_pyramid(xs, resolutions),
                         targets=[t.clamp(-1, 1) for t in _pyramid(tg, resolutions)],
                         tsdf_m=fast.to_dense(s["target"][rmax])[0, 0].double()))
