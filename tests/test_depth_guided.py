@@ -349,3 +349,37 @@ def test_cli_builds_a_guided_pdnet_from_a_guided_checkpoint(tmp_path):
     hist = __import__("json").loads((tmp_path / "pd0" / "history.json").read_text())["history"]
     assert [h["epoch"] for h in hist] == [0]  # epochs: 0 evaluates the untrained PD-Net* only
     assert isinstance(inference.load_model(tmp_path / "pd0" / "best.pt"), GuidedPDNet)
+
+
+def test_guided_pdnet_trained_end_to_end_moves_every_part_at_its_rate_and_has_a_card(tmp_path):
+    """PD-Net* (strategy Both): depth part, guidance, weight head and lambda..theta all train."""
+    from thesislib.depth.experiments import export_weights
+    guided.train_guided(_tiny(tmp_path, out="g", epochs=1), progress=False)
+    pd = {"n_iter": 2, "variational": {"lam": 50.0, "eps": 0.01, "ratio": 10.0}, "sigma_g": 0.2,
+          "head_bias": 1e-3}  # with 0 the head gets no gradient (d|x|/dx = 0 at 0): see below
+    cfg = {**_tiny(tmp_path, out="pdb", epochs=1, pd=pd, init=tmp_path / "g" / "best.pt"),
+           "lr_net": 1e-4, "lr_new": 2e-4, "lr_head": 1e-3, "lr_var": 1e-2}
+    res = guided.train_guided(cfg, progress=False)
+    start = guided.build_guided(guided.load_guided_config(cfg)).state_dict()
+    state = torch.load(tmp_path / "pdb" / "last.pt", weights_only=False)
+    last = state["model"]
+    assert sorted(g["lr"] for g in state["optimizer"]["param_groups"]) == [1e-4, 2e-4, 1e-3, 1e-2]
+    assert all(not torch.equal(last[k], v) for k, v in start.items()), \
+        [k for k, v in start.items() if torch.equal(last[k], v)]
+    assert res["history"][1]["lam"] != 50.0
+    zero = {**cfg, "pd": {**pd, "head_bias": 0.0}, "out_dir": str(tmp_path / "pd0")}
+    guided.train_guided(zero, progress=False)
+    head0 = torch.load(tmp_path / "pd0" / "last.pt", weights_only=False)["model"]
+    assert head0["weight_head.weight"].abs().max() == 0  # the pitfall head_bias avoids
+    with pytest.raises(ValueError, match="lr_head"):
+        guided.load_guided_config({**cfg, "lr_head": 0.0})
+    out = tmp_path / "pd.json"
+    tab = guided.run_guided_tables({"PD-Net*": cfg}, out, progress=False, scenes=("books",))
+    assert set(tab["rows"]) == {"Net+PD*", "PD-Net*"}
+    assert tab["rows"]["Net+PD*"]["val"]["MAE"] == res["history"][0]["val_MAE"]
+    w = export_weights(tmp_path / "pdb", "pdg", tmp_path / "w")["path"]
+    text = guided.write_guided_card(w, [out], tmp_path / "pdg.md", command="cmd")
+    assert text.startswith("# pdg: PD-Net* = GuidedInverseNet(1) x2 + NLHuber_7-L2, K = 2")
+    assert "| PD-Net* (ours) | noisy Middlebury |" in text
+    assert "| PD-Net* (thesis, Table 3.10) | noisy Middlebury | 2.062 | 0.757 |" in text
+    assert "weight head 0.001" in text and "sigma*tau*L^2" in text

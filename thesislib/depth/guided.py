@@ -512,6 +512,12 @@ class GuidedPDNet(nn.Module):
     sigma_g : float or None
         The guide factor's :math:`\sigma_g` in intensity units (None: weights from the
         network only, as the unguided PD-Net).
+    head_bias : float
+        Initial bias :math:`b_0 \ge 0` of the weight head (its kernel starts at zero, so
+        :math:`f_r = b_0` and :math:`W = e^{-b_0/\sigma_c}\,W_g`).  With :math:`b_0 = 0` the
+        untrained model is Net+PD\ :sup:`*` exactly, but the head never trains: autograd takes
+        :math:`\partial|f_r|/\partial f_r = 0` at :math:`f_r = 0`, so its gradient is 0 for
+        ever.  A small :math:`b_0` (1e-3) lets it learn.
 
     Raises
     ------
@@ -528,7 +534,8 @@ class GuidedPDNet(nn.Module):
 
     def __init__(self, net: _Guided, *, n_iter: int = 10, lam: float = 300.0, eps: float = 0.01,
                  sigma: float | None = None, tau: float | None = None, theta: float = 1.0,
-                 n: int = 7, sigma_c: float = 1.0, sigma_g: float | None = 0.1) -> None:
+                 n: int = 7, sigma_c: float = 1.0, sigma_g: float | None = 0.1,
+                 head_bias: float = 0.0) -> None:
         super().__init__()
         from thesislib.variational.nonlocal_grad import half_plane_offsets
         from thesislib.variational.unrolled import UnrolledPrimalDual
@@ -538,12 +545,14 @@ class GuidedPDNet(nn.Module):
         if not sigma_c > 0 or (sigma_g is not None and not sigma_g > 0):
             raise ValueError(f"GuidedPDNet: sigma_c and sigma_g must be > 0 (sigma_g may be "
                              f"None), got {sigma_c!r}, {sigma_g!r}")
+        if not (isinstance(head_bias, (int, float)) and head_bias >= 0):
+            raise ValueError(f"GuidedPDNet: head_bias must be a number >= 0, got {head_bias!r}")
         self.net, self.n = net, n
         self.variational = UnrolledPrimalDual("nlhuber", n_iter, lam=lam, eps=eps, sigma=sigma,
                                               tau=tau, theta=theta, n=n)
         self.weight_head = nn.Conv2d(net.features_width, len(half_plane_offsets(n)), 3, padding=1)
         nn.init.zeros_(self.weight_head.weight)
-        nn.init.zeros_(self.weight_head.bias)
+        nn.init.constant_(self.weight_head.bias, float(head_bias))
         self.sigma_c = float(sigma_c)
         self.sigma_g = None if sigma_g is None else float(sigma_g)
         self.factor = net.factor
@@ -612,9 +621,11 @@ GUIDED_TRAIN_DEFAULTS: dict = {
     "base": "thesislib/depth/configs/net-x4.yaml",
     "init": "net-x4",      # unguided Net (PRETRAINED name) or a guided checkpoint path
     "model": {"name": "GuidedInverseNet", "n_guide": 3, "guide_width": 16},
-    "pd": None,            # {"n_iter", "variational": {lam, eps, ratio, theta}, "sigma_c", "sigma_g"}
+    "pd": None,            # {"n_iter", "variational": {lam, eps, ratio, theta}, "sigma_c", "sigma_g",
+                           #  "head_bias" (the weight head's initial bias, default 0)}
     "lr_net": 1e-4,        # the depth part (pre-trained); 0 freezes it
     "lr_new": 1e-3,        # guidance network, fusion convolutions, weight head
+    "lr_head": None,       # the PD weight head's own rate (None: lr_new)
     "lr_var": 1e-2,        # log(lambda, sigma, tau, theta)
     "batch_size": 8,
     "epochs": 4,
@@ -670,7 +681,9 @@ def load_guided_config(path_or_dict) -> dict:
     if cfg["model"].get("name") not in ("GuidedStageNet", "GuidedInverseNet"):
         raise ValueError(f"load_guided_config: model.name must be GuidedStageNet or "
                          f"GuidedInverseNet, got {cfg['model'].get('name')!r}")
-    for key in ("lr_net", "lr_new", "lr_var"):  # lr_net = 0: the depth part stays the Net's
+    for key in ("lr_net", "lr_new", "lr_var", "lr_head"):  # lr_net 0: the depth part stays
+        if key == "lr_head" and cfg[key] is None:
+            continue
         ok = isinstance(cfg[key], (int, float)) and not isinstance(cfg[key], bool) and (
             cfg[key] >= 0 if key == "lr_net" else cfg[key] > 0)
         if not ok:
@@ -756,7 +769,7 @@ def build_guided(cfg: dict) -> nn.Module:
         model = GuidedPDNet(guided, n_iter=int(pd["n_iter"]), lam=float(p.lam), eps=layer.eps,
                             sigma=float(p.sigma), tau=float(p.tau),
                             theta=float(v.get("theta", 1.0)), sigma_c=spec["sigma_c"],
-                            sigma_g=spec["sigma_g"])
+                            sigma_g=spec["sigma_g"], head_bias=float(pd.get("head_bias", 0.0)))
     else:
         model = guided
     model.scaling = src.scaling
@@ -880,8 +893,13 @@ def train_guided(config, *, resume: bool = True, progress: bool = True,
     ids = {id(p) for p in depth}
     var = list(model.variational.parameters()) if isinstance(model, GuidedPDNet) else []
     ids |= {id(p) for p in var}
+    head = (list(model.weight_head.parameters())
+            if isinstance(model, GuidedPDNet) and cfg["lr_head"] is not None else [])
+    ids |= {id(p) for p in head}
     new = [p for p in model.parameters() if id(p) not in ids]
     groups = [{"params": new, "lr": float(cfg["lr_new"])}]
+    if head:  # the new weight head of PD-Net* (as the unguided PD-Net's lr_head)
+        groups.append({"params": head, "lr": float(cfg["lr_head"])})
     if float(cfg["lr_net"]) > 0:
         groups.append({"params": depth, "lr": float(cfg["lr_net"])})
     else:  # frozen: the guided model is the Net plus what the guide adds (attribution)
@@ -1142,7 +1160,8 @@ def run_guided_tables(configs: dict, out_json, *, progress: bool = True,
     return res
 
 
-def write_guided_card(weights, table_json, out_md, *, command: str, notes: str = "") -> str:
+def write_guided_card(weights, table_json, out_md, *, command: str, notes: str = "",
+                      pdnet_json=None) -> str:
     r"""The card of shipped guided weights: command, seed, data, epochs, wall time, metrics.
 
     .. math:: \text{card} = (\text{command}, \text{seed}, \text{data}, e^\star,
@@ -1151,15 +1170,20 @@ def write_guided_card(weights, table_json, out_md, *, command: str, notes: str =
     Parameters
     ----------
     weights : path-like
-        File written by ``export`` (:func:`thesislib.depth.experiments.export_weights`).
-    table_json : path-like
-        Output of :func:`run_guided_tables` (its rows are listed, the thesis's beside them).
+        File written by ``export`` (:func:`thesislib.depth.experiments.export_weights`): a
+        guided network (Net\ :sup:`*`) or a guided PD-Net (PD-Net\ :sup:`*`).
+    table_json : path-like or sequence of path-likes
+        Output(s) of :func:`run_guided_tables`; their rows are listed in order (a later file's
+        row of the same label wins), the thesis's Table 3.10 rows beside them.
     out_md : path-like
         The card (Markdown), written atomically.
     command : str
         The commands that produced the weights.
     notes : str
         What was reduced from the thesis and why.
+    pdnet_json : path-like, optional
+        The unguided PD-Net's Table 3.5 results (:func:`thesislib.depth.pdnet.run_table_3_5`):
+        its ``Net+PD`` and ``Both`` (``pdnet-x4``) rows on noisy Middlebury are listed too.
 
     Returns
     -------
@@ -1171,45 +1195,83 @@ def write_guided_card(weights, table_json, out_md, *, command: str, notes: str =
     from pathlib import Path
 
     w = torch.load(weights, map_location="cpu", weights_only=False)
-    tab = json.loads(Path(table_json).read_text())
+    paths = [table_json] if isinstance(table_json, (str, Path)) else list(table_json)
+    rows: dict = {}
+    for t in paths:
+        rows.update(json.loads(Path(t).read_text())["rows"])
     from .experiments import _card_training_lines, _finish_card, _metric_cells as fmt
     cfg, hist, spec = w["config"], w["history"], w["spec"]
+    pd = spec["name"] == "GuidedPDNet"
+    g = spec["guided"] if pd else spec
     frozen = float(cfg["lr_net"]) == 0.0
     n_train = len(load_guided_config({k: cfg[k] for k in GUIDED_TRAIN_DEFAULTS if k in cfg})
                   ["train_cfg"]["train"])
-    lines = [f"# {Path(weights).stem}: {spec['name']}({spec['n_guide']}) x{spec['net']['factor']}"
-             f" (guided depth SR, thesis §3.4.6)", "",
+    stem = Path(weights).stem
+    n_par = sum(v.numel() for v in w["model"].values())
+    head = f"{g['name']}({g['n_guide']}) x{g['net']['factor']}"
+    lines = [f"# {stem}: " + (f"PD-Net* = {head} + NLHuber_7-L2, K = {spec['n_iter']} "
+                             f"(guided PD-Net, thesis §3.4.6.2)" if pd else
+                             f"{head} (guided depth SR, thesis §3.4.6)"), "",
              f"- file: `data/weights/{Path(weights).name}` (sha256 in `data/MANIFEST.md`); "
-             f"`thesislib.depth.pretrained(\"{Path(weights).stem}\")`, "
+             f"`thesislib.depth.pretrained(\"{stem}\")`, "
              f"`super_resolve(model, lr, 4, guide=image)`",
              f"- command: `{command}`",
-             f"- network: {spec['name']}(n = {spec['n_guide']}), guide width "
-             f"{spec['guide_width']}, depth part {spec['net']}; "
-             f"{sum(v.numel() for v in w['model'].values())} parameters",
-             f"- from `{cfg['init']}` (from_unguided: epoch 0 is the Net exactly); depth part "
-             + ("frozen (lr_net 0): only the guidance network and the fusion convolutions train"
-                if frozen else f"fine-tuned at lr {cfg['lr_net']}")
-             + f"; Adam lr {cfg['lr_new']} (new parts); seed {cfg['seed']}; batch "
-             f"{cfg['batch_size']} of {cfg['patch_size']}^2 patches, {cfg['patches_per_map']} "
-             f"per map per epoch",
-             f"- data: {n_train} training renders of "
-             f"`{cfg['base']}` (depth + intensity guide), its degradations and loss; validation "
-             f"on {cfg['val_size']}^2 centre crops of its validation maps",
-             *_card_training_lines(w, len(hist) - 1, "lowest validation MAE; epoch 0 = the "
-                                   "unguided Net"), "",
-             "## Metrics, x4 (RMSE, MAE in disparity px; OL>x in %)", "",
-             "Validation: the renders (benchmark noise). Test: noisy Middlebury (Art, Books, "
-             "Moebius; the Park et al. inputs), guide = Rec. 709 luma of the colour view.", "",
-             "| row | set | RMSE | MAE | OL>1 | OL>5 | OL>10 |", "|---|---|---|---|---|---|---|"]
-    for lab, row in tab["rows"].items():
+             f"- network: {g['name']}(n = {g['n_guide']}), guide width {g['guide_width']}, "
+             f"depth part {g['net']}"
+             + (f"; weight head (3x3 conv, 24 edges) and NLHuber_7-L2 with K = {spec['n_iter']}"
+                f" unrolled iterations, W = exp(-|f_r|/{spec['sigma_c']:g}) "
+                f"exp(-|grad_N g|/{spec['sigma_g']:g}) (Eq. 3.31)" if pd else "")
+             + f"; {n_par} parameters"]
+    if pd:
+        lines.append(
+            f"- from `{cfg['init']}` (epoch 0 = Net+PD*: the guided Net, untrained NLHuber_7 "
+            f"with the guide weights, initial setting {cfg['pd']['variational']}, weight head "
+            f"bias {cfg['pd'].get('head_bias', 0.0):g}); trained end "
+            f"to end (Table 3.5 strategy Both): Adam, learning rates depth part "
+            f"{cfg['lr_net']}, guidance network and fusion {cfg['lr_new']}, weight head "
+            f"{cfg['lr_head'] if cfg.get('lr_head') is not None else cfg['lr_new']}, "
+            f"variational log-parameters {cfg['lr_var']}; seed {cfg['seed']}; batch "
+            f"{cfg['batch_size']} of {cfg['patch_size']}^2 patches, {cfg['patches_per_map']} "
+            f"per map per epoch")
+    else:
+        lines.append(
+            f"- from `{cfg['init']}` (from_unguided: epoch 0 is the Net exactly); depth part "
+            + ("frozen (lr_net 0): only the guidance network and the fusion convolutions train"
+               if frozen else f"fine-tuned at lr {cfg['lr_net']}")
+            + f"; Adam lr {cfg['lr_new']} (new parts); seed {cfg['seed']}; batch "
+            f"{cfg['batch_size']} of {cfg['patch_size']}^2 patches, {cfg['patches_per_map']} "
+            f"per map per epoch")
+    lines += [f"- data: {n_train} training renders of "
+              f"`{cfg['base']}` (depth + intensity guide), its degradations and loss; validation "
+              f"on {cfg['val_size']}^2 centre crops of its validation maps",
+              *_card_training_lines(w, len(hist) - 1, "lowest validation MAE; epoch 0 = "
+                                    + ("Net+PD*" if pd else "the unguided Net"))]
+    if pd:
+        last = hist[w["epoch"]] if w["epoch"] < len(hist) else hist[-1]
+        if "lam" in last:
+            lines.append(f"- variational parameters of the selected epoch: lam {last['lam']:.4g}, "
+                         f"sigma {last['sigma']:.4g}, tau {last['tau']:.4g}, theta "
+                         f"{last['theta']:.4g}, sigma*tau*L^2 {last['step_condition']:.4g}")
+    lines += ["", "## Metrics, x4 (RMSE, MAE in disparity px; OL>x in %)", "",
+              "Validation: the renders (benchmark noise). Test: noisy Middlebury (Art, Books, "
+              "Moebius; the Park et al. inputs), guide = Rec. 709 luma of the colour view.", "",
+              "| row | set | RMSE | MAE | OL>1 | OL>5 | OL>10 |", "|---|---|---|---|---|---|---|"]
+    for lab, row in rows.items():
         lines.append(f"| {lab} (ours) | validation | {fmt(row['val'])} |")
         lines.append(f"| {lab} (ours) | noisy Middlebury | {fmt(row['test']['mean'])} |")
+    if pdnet_json is not None:
+        un = json.loads(Path(pdnet_json).read_text())["rows"]
+        for lab, name in (("Net+PD", "Net+PD"), ("Both", "PD-Net (pdnet-x4)")):
+            if lab in un:
+                lines.append(f"| {name} (ours, unguided) | noisy Middlebury | "
+                             f"{fmt(un[lab]['noisy']['mean'])} |")
+    shown = ("Net", "Net+PD", "PD-Net", "Net*", "Net+PD*", "PD-Net*") if pd else ("Net", "Net*")
     for lab, row in THESIS_TABLE_3_10.items():
-        if lab in ("Net", "Net*"):
+        if lab in shown:
             lines.append(f"| {lab} (thesis, Table 3.10) | noisy Middlebury | {fmt(row)} |")
     lines += ["", "Per scene (MAE): " + "; ".join(
         f"{lab}: " + ", ".join(f"{sc} {m['MAE']:.3f}" for sc, m in row["test"]["scenes"].items())
-        for lab, row in tab["rows"].items())]
+        for lab, row in rows.items())]
     return _finish_card(lines, notes, out_md)
 
 
@@ -1246,7 +1308,9 @@ def main(argv=None) -> int:
     ex.add_argument("--name", default="pdnet-guided-x4")
     cd = sub.add_parser("card")
     cd.add_argument("--weights", required=True)
-    cd.add_argument("--results", required=True)
+    cd.add_argument("--results", required=True, nargs="+", help="run_guided_tables JSON(s)")
+    cd.add_argument("--pdnet-results", default=None,
+                    help="the unguided PD-Net's Table 3.5 JSON (its Net+PD and Both rows)")
     cd.add_argument("--out", required=True)
     cd.add_argument("--command", required=True)
     cd.add_argument("--notes", default="", help="file with the 'Reduced from the thesis' text")
@@ -1263,7 +1327,7 @@ def main(argv=None) -> int:
         from pathlib import Path
         notes = Path(args.notes).read_text() if args.notes else ""
         write_guided_card(args.weights, args.results, args.out, command=args.command,
-                          notes=notes)
+                          notes=notes, pdnet_json=args.pdnet_results)
     return 0
 
 
