@@ -34,6 +34,14 @@ Conventions
   :math:`q^{(0)} = 0`).  The original code starts the dual at :math:`\nabla_{\mathcal N} f`
   before its first projection; we follow Algorithm 6.
 * Batches: ``f`` is ``(B, H, W)`` or ``(B, 1, H, W)``; the output has the shape of ``f``.
+* Speed (NLTV, NLHuber): :meth:`UnrolledPrimalDual.forward` and ``trajectory`` run the K steps
+  as one autograd node (:class:`_UnrolledNL`): the forward is the public step K times with
+  :math:`\nabla_{\mathcal N} = M \odot D` (all edges from two strided views of one padded
+  image, :func:`_shift_diff`; the mask :math:`M` folded into :math:`W`), the backward the
+  adjoint of the iteration written out with in-place updates, instead of autograd's ~20 nodes
+  and temporaries of :math:`|\mathcal N|` channels per iteration.  It agrees with autograd
+  through the per-edge operators (``return_state=True`` still takes that path) to rounding
+  (tests/test_depth_pdnet_fused.py); a PD-Net training step got ~1.5x faster.
 """
 from __future__ import annotations
 
@@ -202,6 +210,193 @@ def _norm(p: torch.Tensor, keepdim: bool = False) -> torch.Tensor:
     """
     s = (p * p).sum(dim=1, keepdim=keepdim)
     return s.clamp_min(1e-300 if s.dtype == torch.float64 else 1e-30).sqrt()
+
+
+# ------------------------------------------------------------------------------------------
+# the non-local models' stack as one autograd node (forward: the public step, K times;
+# backward: the adjoint of the K iterations, written out with in-place updates)
+# ------------------------------------------------------------------------------------------
+def _shift_diff(u: torch.Tensor, n: int) -> torch.Tensor:
+    r""":math:`(D u)_k[\mathbf i] = \bar u[\mathbf i + n_k] - u[\mathbf i]` for all edges at once.
+
+    :math:`\bar u` is ``u`` extended by zeros, so entries whose neighbour lies outside are
+    :math:`-u[\mathbf i]`, not 0: :math:`\nabla_{\mathcal N} = M \odot D` with the mask
+    :math:`M_k[\mathbf i] = [\mathbf i + n_k \in \Omega]` (:func:`_edge_mask`).  Two strided
+    views of one padded copy give the 24 shifted images (no loop over the edges).
+    ``(B, H, W) -> (B, |N|, H, W)``.
+    """
+    r = (n - 1) // 2
+    B, H, W = u.shape
+    up = u.new_zeros(B, H + r, W + 2 * r)
+    up[:, :H, r:r + W] = u
+    sB, sH, o = up.stride(0), up.stride(1), up.storage_offset()
+    out = u.new_empty(B, (n * n - 1) // 2, H, W)
+    # offsets (0, 1..r), then (dy, -r..r) for dy = 1..r: the order of half_plane_offsets
+    torch.sub(up.as_strided((B, r, H, W), (sB, 1, sH, 1), o + r + 1), u.unsqueeze(1),
+              out=out[:, :r])
+    torch.sub(up.as_strided((B, r, n, H, W), (sB, sH, 1, sH, 1), o + sH), u[:, None, None],
+              out=out[:, r:].view(B, r, n, H, W))
+    return out
+
+
+def _shift_diff_adjoint(q: torch.Tensor, n: int) -> torch.Tensor:
+    r""":math:`D^T q`: :math:`(D^T q)[\mathbf j] = \sum_k q_k[\mathbf j - n_k] - \sum_k q_k[\mathbf j]`.
+
+    The first sum over the neighbours inside :math:`\Omega` (scattered into a padded image);
+    :math:`\nabla_{\mathcal N}^T q = D^T (M \odot q)`.
+    """
+    r = (n - 1) // 2
+    B, m, H, W = q.shape
+    ap = q.new_zeros(B, H + r, W + 2 * r)
+    for k, (dy, dx) in enumerate(_offsets(n)):
+        ap[:, dy:dy + H, r + dx:r + dx + W] += q[:, k]
+    return ap[:, :H, r:r + W] - q.sum(dim=1)
+
+
+def _edge_mask(n: int, H: int, W: int, dtype, device) -> torch.Tensor:
+    r""":math:`M_k[\mathbf i] = [\mathbf i + n_k \in \Omega]`, shape ``(1, |N|, H, W)``:
+    :math:`1 + D\mathbf 1` (1 inside, :math:`0 - 1 + 1 = 0` where the neighbour is outside)."""
+    return _shift_diff(torch.ones(1, H, W, dtype=dtype, device=device), n).add_(1.0)
+
+
+def _nl_iterations(f, w, lam, sigma, tau, theta, n: int, eps: float, ks: tuple, keep: bool):
+    r"""max(ks) iterations of :func:`algorithms.primal_dual_step` with :math:`K = W_M \odot D`,
+    :math:`K^* = D^T(W_M \odot \cdot)` (``w`` = :math:`W \odot M`, full shape); no autograd.
+
+    Returns the list of :math:`x_k` for ``k`` in ``ks`` and, with ``keep``, the iterates the
+    backward needs.
+    """
+    a_rec: list = []
+
+    def K_op(u):
+        return _shift_diff(u, n).mul_(w)
+
+    def Ka(p):
+        a = _shift_diff_adjoint(p * w, n)
+        if keep:
+            a_rec.append(a)
+        return a
+
+    def prox_dual(p, s):  # p is the fresh y + sigma K x_bar: clipped in place
+        return p.div_(1.0 + s * eps).clamp_(-1.0, 1.0) if eps > 0 else p.clamp_(-1.0, 1.0)
+
+    def prox_primal(v, t):
+        return (v + (t * lam) * f) / (1.0 + t * lam)
+
+    x = x_bar = f
+    y = f.new_zeros(w.shape)
+    xs, xbs, ys, outs = [f], [], [], {}
+    for i in range(1, max(ks) + 1):
+        if keep:
+            xbs.append(x_bar)
+        x, x_bar, y = algorithms.primal_dual_step(x, x_bar, y, K=K_op, K_adjoint=Ka,
+                                                  prox_dual=prox_dual, prox_primal=prox_primal,
+                                                  tau=tau, sigma=sigma, theta=theta)
+        if keep:
+            xs.append(x)
+            ys.append(y)
+        if i in ks:
+            outs[i] = x
+    return [outs[k] for k in ks], (xs, xbs, ys, a_rec)
+
+
+def _vdot(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    r""":math:`\langle a, b\rangle` without a temporary (``b`` may be broadcast)."""
+    if a.shape != b.shape:
+        b = b.expand_as(a)
+    if a.is_contiguous() and b.is_contiguous():
+        return torch.dot(a.reshape(-1), b.reshape(-1))
+    return (a * b).sum()
+
+
+class _UnrolledNL(torch.autograd.Function):
+    r"""The K iterations of NLTV/NLHuber-L2 as one node.
+
+    Forward: :func:`algorithms.primal_dual_step` K times (no graph).  Backward: the adjoint of
+    the iteration, from the last to the first (``y`` is the dual after the step,
+    :math:`c = 1 + \sigma\varepsilon`, :math:`s = 1/(1 + \tau\lambda)`, :math:`m = [|y| < 1]`):
+
+    .. math::
+        \bar g_x &\mathrel{+}= \ldots:\; g_{x_{i+1}} \mathrel{+}= (1+\theta)\, g_{\bar x_{i+1}},
+        \quad g_{x_i} = -\theta g_{\bar x_{i+1}} + s\, g_{x_{i+1}} \\
+        g_a &= -\tau s\, g_{x_{i+1}}, \qquad g_{y_{i+1}} \mathrel{+}= W \odot D g_a,
+        \qquad g_W \mathrel{+}= y_{i+1} \odot D g_a \\
+        g_z &= m \odot g_{y_{i+1}} / c, \qquad g_{y_i} = g_z, \qquad
+        g_{\bar x_i} = \sigma D^T(W \odot g_z), \qquad g_W \mathrel{+}= \sigma\, g_z \odot D\bar x_i
+
+    and the scalars :math:`\lambda, \sigma, \tau, \theta` by the inner products of their
+    partial derivatives (gradchecked in float64 in the tests).
+    """
+
+    @staticmethod
+    def forward(ctx, f, w, lam, sigma, tau, theta, n, eps, ks):
+        with torch.no_grad():
+            us, (xs, xbs, ys, a_rec) = _nl_iterations(f, w, lam, sigma, tau, theta, n, eps, ks,
+                                                      keep=True)
+        ctx.n, ctx.eps, ctx.ks = n, eps, ks
+        ctx.states = (xs, xbs, ys, a_rec)
+        ctx.save_for_backward(f, w, lam, sigma, tau, theta)
+        return tuple(us)
+
+    @staticmethod
+    @torch.autograd.function.once_differentiable
+    def backward(ctx, *g_outs):
+        f, w, lam_t, sig_t, tau_t, th_t = ctx.saved_tensors
+        xs, xbs, ys, a_rec = ctx.states
+        n, eps = ctx.n, ctx.eps
+        lam, sig, tau, th = (float(v) for v in (lam_t, sig_t, tau_t, th_t))
+        c, s = 1.0 + sig * eps, 1.0 / (1.0 + tau * lam)
+        need_w = ctx.needs_input_grad[1]
+        zero = f.new_zeros(())
+        g_lam, g_sig, g_tau, g_th = zero.clone(), zero.clone(), zero.clone(), zero.clone()
+        g_f = torch.zeros_like(f)
+        g_w = torch.zeros(w.shape, dtype=w.dtype, device=w.device) if need_w else None
+        g_at = dict(zip(ctx.ks, g_outs))  # the gradient of each returned x_k
+        gx = torch.zeros_like(f)
+        gxb = None  # x_bar_K is not used
+        gy = None   # y_K is not used
+        for i in range(max(ctx.ks) - 1, -1, -1):
+            x1, x0, y1 = xs[i + 1], xs[i], ys[i]
+            if i + 1 in g_at:
+                gx.add_(g_at[i + 1])
+            if gxb is not None:  # x_bar_{i+1} = (1 + θ) x_{i+1} - θ x_i
+                g_th += _vdot(gxb, x1 - x0)
+                gx.add_(gxb, alpha=1.0 + th)
+                gx_prev = gxb.mul_(-th)
+            else:
+                gx_prev = torch.zeros_like(gx)
+            # x_{i+1} = (x_i - τ a_i + τλ f) s
+            d = f - x1
+            gd = _vdot(gx, d)
+            g_tau += lam * s * gd
+            g_lam += tau * s * gd
+            g_f.add_(gx, alpha=tau * lam * s)
+            gx.mul_(s)  # = g_v
+            gx_prev.add_(gx)
+            g_tau -= _vdot(gx, a_rec[i])
+            # a_i = D^T (W ⊙ y_{i+1}), g_a = -τ g_v
+            q = _shift_diff(gx, n).mul_(-tau)
+            if need_w:
+                g_w.addcmul_(y1, q)
+            q.mul_(w)
+            if gy is not None:
+                q.add_(gy)
+            # y_{i+1} = clip(z / c): g_z = m ⊙ g_y / c
+            gz = torch.ops.aten.hardtanh_backward(q, y1, -1.0, 1.0)
+            if eps > 0:
+                gz.div_(c)
+                g_sig -= eps * _vdot(gz, y1)
+            # z = y_i + σ W ⊙ D x_bar_i
+            t = _shift_diff(xbs[i], n).mul_(gz)
+            if need_w:
+                g_w.add_(t, alpha=sig)
+            g_sig += _vdot(t, w)
+            del t
+            gxb = _shift_diff_adjoint(gz * w, n).mul_(sig)
+            gy = gz
+            gx = gx_prev
+        g_f.add_(gx).add_(gxb)  # x_0 = x_bar_0 = f
+        return g_f, g_w, g_lam, g_sig, g_tau, g_th, None, None, None
 
 
 def _check_pos(value: Any, name: str) -> float:
@@ -515,8 +710,31 @@ class UnrolledPrimalDual(nn.Module):
         K = self.n_iter if n_iter is None else n_iter
         if isinstance(K, bool) or not isinstance(K, int) or K < 1:
             raise ValueError(f"UnrolledPrimalDual: n_iter must be an int >= 1, got {K!r}")
+        if self.nonlocal_ and not return_state:
+            f3, chan = self._input(f)
+            u, = self._nonlocal_stack(f3, self._weights(f3, weights, guide), (K,))
+            return u.unsqueeze(1) if chan else u
         (u, state), = self._run(f, weights, guide, (K,), return_state).values()
         return (u, state) if return_state else u
+
+    def _nonlocal_stack(self, f: torch.Tensor, w: torch.Tensor | None, ks: tuple) -> tuple:
+        r"""NLTV/NLHuber: :math:`u^{(k)}, k \in` ``ks`` (ascending) of one run, one autograd node
+        (:class:`_UnrolledNL`).
+
+        The same iterations as :meth:`_run` (each one :func:`algorithms.primal_dual_step`),
+        with :math:`K = (W \odot M) \odot D` (:func:`_shift_diff`) instead of per-edge slices
+        and a hand-written backward instead of autograd's graph of ~20 nodes per iteration.
+        """
+        prm = self.params(f.dtype)
+        B, H, W = f.shape
+        mask = _edge_mask(self.n, H, W, f.dtype, f.device)
+        we = mask if w is None else w * mask
+        we = torch.broadcast_to(we, (B, mask.shape[1], H, W))
+        args = (f, we, prm.lam, prm.sigma, prm.tau, prm.theta)
+        if torch.is_grad_enabled() and any(a.requires_grad for a in args):
+            return _UnrolledNL.apply(*args, self.n, self.eps, ks)
+        with torch.no_grad():
+            return tuple(_nl_iterations(*args, self.n, self.eps, ks, keep=False)[0])
 
     def _run(self, f, weights, guide, ks, keep_state: bool = False) -> dict:
         """Iterate to ``max(ks)``; ``{k: (u^(k), state or None)}`` for every ``k`` in ``ks``."""
@@ -568,6 +786,11 @@ class UnrolledPrimalDual(nn.Module):
         if not given or not ok:
             raise ValueError(f"UnrolledPrimalDual.trajectory: ks must be iteration counts "
                              f">= 1, got {ks!r}")
+        if self.nonlocal_:  # the same node as forward, so that the columns equal forward's
+            f3, chan = self._input(f)
+            ks_ = tuple(sorted(set(given)))
+            us = self._nonlocal_stack(f3, self._weights(f3, weights, guide), ks_)
+            return {k: u.unsqueeze(1) if chan else u for k, u in zip(ks_, us)}
         return {k: u for k, (u, _) in self._run(f, weights, guide, set(given)).items()}
 
     def energy(self, u: torch.Tensor, f: torch.Tensor, weights: torch.Tensor | None = None,
