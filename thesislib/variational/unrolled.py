@@ -41,7 +41,11 @@ Conventions
   adjoint of the iteration written out with in-place updates, instead of autograd's ~20 nodes
   and temporaries of :math:`|\mathcal N|` channels per iteration.  It agrees with autograd
   through the per-edge operators (``return_state=True`` still takes that path) to rounding
-  (tests/test_depth_pdnet_fused.py); a PD-Net training step got ~1.5x faster.
+  (tests/test_depth_pdnet_fused.py).  The backward keeps three :math:`|\mathcal N|`-channel
+  buffers for all iterations and gets :math:`\partial/\partial\sigma` of the dual step from
+  the one-channel :math:`\langle D^T(W \odot g_z), \bar u\rangle`.  benchmarks/pdnet_step.py
+  (batch 8 of 128², K = 30, one thread, interleaved): the PD-Net step is 2.1x the Net's, 3.4x
+  through autograd's per-edge graph.
 """
 from __future__ import annotations
 
@@ -216,21 +220,22 @@ def _norm(p: torch.Tensor, keepdim: bool = False) -> torch.Tensor:
 # the non-local models' stack as one autograd node (forward: the public step, K times;
 # backward: the adjoint of the K iterations, written out with in-place updates)
 # ------------------------------------------------------------------------------------------
-def _shift_diff(u: torch.Tensor, n: int) -> torch.Tensor:
+def _shift_diff(u: torch.Tensor, n: int, out: torch.Tensor | None = None) -> torch.Tensor:
     r""":math:`(D u)_k[\mathbf i] = \bar u[\mathbf i + n_k] - u[\mathbf i]` for all edges at once.
 
     :math:`\bar u` is ``u`` extended by zeros, so entries whose neighbour lies outside are
     :math:`-u[\mathbf i]`, not 0: :math:`\nabla_{\mathcal N} = M \odot D` with the mask
     :math:`M_k[\mathbf i] = [\mathbf i + n_k \in \Omega]` (:func:`_edge_mask`).  Two strided
     views of one padded copy give the 24 shifted images (no loop over the edges).
-    ``(B, H, W) -> (B, |N|, H, W)``.
+    ``(B, H, W) -> (B, |N|, H, W)``, into ``out`` if given (contiguous, that shape).
     """
     r = (n - 1) // 2
     B, H, W = u.shape
     up = u.new_zeros(B, H + r, W + 2 * r)
     up[:, :H, r:r + W] = u
     sB, sH, o = up.stride(0), up.stride(1), up.storage_offset()
-    out = u.new_empty(B, (n * n - 1) // 2, H, W)
+    if out is None:
+        out = u.new_empty(B, (n * n - 1) // 2, H, W)
     # offsets (0, 1..r), then (dy, -r..r) for dy = 1..r: the order of half_plane_offsets
     torch.sub(up.as_strided((B, r, H, W), (sB, 1, sH, 1), o + r + 1), u.unsqueeze(1),
               out=out[:, :r])
@@ -250,7 +255,8 @@ def _shift_diff_adjoint(q: torch.Tensor, n: int) -> torch.Tensor:
     ap = q.new_zeros(B, H + r, W + 2 * r)
     for k, (dy, dx) in enumerate(_offsets(n)):
         ap[:, dy:dy + H, r + dx:r + dx + W] += q[:, k]
-    return ap[:, :H, r:r + W] - q.sum(dim=1)
+    qsum = torch.matmul(q.new_ones(1, m), q.reshape(B, m, H * W)).view(B, H, W)  # one pass
+    return ap[:, :H, r:r + W] - qsum
 
 
 def _edge_mask(n: int, H: int, W: int, dtype, device) -> torch.Tensor:
@@ -267,12 +273,13 @@ def _nl_iterations(f, w, lam, sigma, tau, theta, n: int, eps: float, ks: tuple, 
     backward needs.
     """
     a_rec: list = []
+    kbuf, pbuf = (torch.empty(w.shape, dtype=f.dtype, device=f.device) for _ in range(2))
 
-    def K_op(u):
-        return _shift_diff(u, n).mul_(w)
+    def K_op(u):  # the step uses K(x_bar) at once (y + sigma K x_bar): one buffer for all
+        return _shift_diff(u, n, out=kbuf).mul_(w)
 
     def Ka(p):
-        a = _shift_diff_adjoint(p * w, n)
+        a = _shift_diff_adjoint(torch.mul(p, w, out=pbuf), n)
         if keep:
             a_rec.append(a)
         return a
@@ -354,7 +361,10 @@ class _UnrolledNL(torch.autograd.Function):
         g_at = dict(zip(ctx.ks, g_outs))  # the gradient of each returned x_k
         gx = torch.zeros_like(f)
         gxb = None  # x_bar_K is not used
-        gy = None   # y_K is not used
+        # three |N|-channel work buffers for all iterations: gy (the dual's adjoint, then g_z),
+        # D(.) of a primal image, W * g_z
+        gy = torch.zeros(w.shape, dtype=f.dtype, device=f.device)  # y_K is not used
+        qb, tb = torch.empty_like(gy), torch.empty_like(gy)
         for i in range(max(ctx.ks) - 1, -1, -1):
             x1, x0, y1 = xs[i + 1], xs[i], ys[i]
             if i + 1 in g_at:
@@ -366,35 +376,31 @@ class _UnrolledNL(torch.autograd.Function):
             else:
                 gx_prev = torch.zeros_like(gx)
             # x_{i+1} = (x_i - τ a_i + τλ f) s
-            d = f - x1
-            gd = _vdot(gx, d)
+            gd = _vdot(gx, f - x1)
             g_tau += lam * s * gd
             g_lam += tau * s * gd
             g_f.add_(gx, alpha=tau * lam * s)
             gx.mul_(s)  # = g_v
             gx_prev.add_(gx)
             g_tau -= _vdot(gx, a_rec[i])
-            # a_i = D^T (W ⊙ y_{i+1}), g_a = -τ g_v
-            q = _shift_diff(gx, n).mul_(-tau)
+            # a_i = D^T (W ⊙ y_{i+1}), g_a = -τ g_v: g_y += W ⊙ D g_a, g_W += y ⊙ D g_a
+            _shift_diff(gx, n, out=qb)
             if need_w:
-                g_w.addcmul_(y1, q)
-            q.mul_(w)
-            if gy is not None:
-                q.add_(gy)
-            # y_{i+1} = clip(z / c): g_z = m ⊙ g_y / c
-            gz = torch.ops.aten.hardtanh_backward(q, y1, -1.0, 1.0)
+                g_w.addcmul_(y1, qb, value=-tau)
+            gy.addcmul_(w, qb, value=-tau)
+            # y_{i+1} = clip(z / c): g_z = m ⊙ g_y / c, in place
+            torch.ops.aten.hardtanh_backward.grad_input(gy, y1, -1.0, 1.0, grad_input=gy)
             if eps > 0:
-                gz.div_(c)
-                g_sig -= eps * _vdot(gz, y1)
-            # z = y_i + σ W ⊙ D x_bar_i
-            t = _shift_diff(xbs[i], n).mul_(gz)
+                gy.div_(c)
+                g_sig -= eps * _vdot(gy, y1)
+            # z = y_i + σ W ⊙ D x_bar_i: g_W += σ g_z ⊙ D x_bar_i, g_x_bar = σ D^T(W ⊙ g_z),
+            # g_σ += <g_z, W ⊙ D x_bar_i> = <D^T(W ⊙ g_z), x_bar_i> (adjoint: one channel)
             if need_w:
-                g_w.add_(t, alpha=sig)
-            g_sig += _vdot(t, w)
-            del t
-            gxb = _shift_diff_adjoint(gz * w, n).mul_(sig)
-            gy = gz
-            gx = gx_prev
+                g_w.addcmul_(_shift_diff(xbs[i], n, out=tb), gy, value=sig)
+            u = _shift_diff_adjoint(torch.mul(gy, w, out=tb), n)
+            g_sig += _vdot(u, xbs[i])
+            gxb = u.mul_(sig)
+            gx = gx_prev  # g_y (= g_z) stays in gy for y_i
         g_f.add_(gx).add_(gxb)  # x_0 = x_bar_0 = f
         return g_f, g_w, g_lam, g_sig, g_tau, g_th, None, None, None
 
