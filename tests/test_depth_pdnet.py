@@ -190,3 +190,18 @@ def test_bad_train_config(tmp_path):
                        (("out_dir", None), "out_dir")):
         with pytest.raises(ValueError, match=match):
             pdnet.load_train_config({**cfg, bad[0]: bad[1]})
+
+
+def test_a_zero_weight_head_gets_no_gradient_and_head_bias_lets_it_learn():
+    """d|f_r|/df_r is 0 at f_r = 0 in autograd: a head started at zero never trains."""
+    x, t = torch.rand(2, 1, 6, 7), torch.rand(2, 1, 12, 14)
+    for b0, moves in ((0.0, False), (1e-3, True)):
+        model = _small(head_bias=b0)
+        ((model(x) - t) ** 2).mean().backward()
+        g = model.weight_head.weight.grad.abs().max()
+        assert (g > 0) == moves, (b0, g)
+    model = _small(head_bias=0.5)  # untrained: W = exp(-b0 / sigma_c) everywhere
+    _, w = model.estimate(x)
+    torch.testing.assert_close(w, torch.full_like(w, math.exp(-0.5)))
+    with pytest.raises(ValueError, match="head_bias"):
+        _small(head_bias=-1.0)

@@ -14,6 +14,11 @@ about 24 times below the bound the steps are set for, and K = 10–30 iterations
 move :math:`f_d`.  So the weights are not normalised: the weight head is initialised to zero,
 an untrained PD-Net has :math:`W = 1`, and it is exactly the Net + NLHuber\ :sub:`7`-L2
 post-processing of Table 3.3 (``Net+PD``), from which the Table 3.5 strategies start.
+But at :math:`f_r = 0` autograd takes :math:`\partial|f_r|/\partial f_r = 0`, so a head that
+starts at exactly zero gets no gradient and never trains: the shipped ``pdnet-x4`` (head at
+zero) has :math:`W = 1`, its "Both" trained the network and :math:`\lambda, \sigma, \tau,
+\theta` only.  ``head_bias`` > 0 (the guided PD-Net\ :sup:`*` uses 1e-3) starts the head at
+:math:`f_r = b_0`, :math:`W = e^{-b_0/\sigma_c}`, and lets it learn.
 
 Defaults are the original code's (``nlhuber_l2-l.lua``) where they fit our units:
 :math:`\lambda = 5\cdot10^{-5}`, :math:`\varepsilon = 0.01`, :math:`\sigma = 1/16`,
@@ -76,6 +81,9 @@ class PDNet(nn.Module):
         Neighbourhood extent (7: 24 edges).
     sigma_c : float
         :math:`\sigma_c` of Eq. (3.31) on the weight head's output.
+    head_bias : float
+        Initial bias :math:`b_0 \ge 0` of the weight head (kernel at zero); 0 gives Net+PD
+        exactly but a head that never trains (see the module docstring).
 
     Raises
     ------
@@ -91,7 +99,7 @@ class PDNet(nn.Module):
     def __init__(self, net: nn.Module | None = None, *, factor: int = 4, n_iter: int = 30,
                  lam: float = 5e-5, eps: float = 0.01, sigma: float = 1.0 / 16.0,
                  tau: float | None = None, theta: float = 1.0, n: int = 7,
-                 sigma_c: float = 1.0) -> None:
+                 sigma_c: float = 1.0, head_bias: float = 0.0) -> None:
         super().__init__()
         self.net = MSRCNN(5, "d", residual=True, factor=factor) if net is None else net
         if not (hasattr(self.net, "features") and hasattr(self.net, "head")):
@@ -102,10 +110,12 @@ class PDNet(nn.Module):
         self.variational = UnrolledPrimalDual("nlhuber", n_iter, lam=lam, eps=eps, sigma=sigma,
                                               tau=tau, theta=theta, n=n)
         self.weight_head = nn.Conv2d(width, len(half_plane_offsets(n)), 3, padding=1)
-        nn.init.zeros_(self.weight_head.weight)
-        nn.init.zeros_(self.weight_head.bias)
         if not sigma_c > 0:
             raise ValueError(f"PDNet: sigma_c must be > 0, got {sigma_c!r}")
+        if not (isinstance(head_bias, (int, float)) and head_bias >= 0):
+            raise ValueError(f"PDNet: head_bias must be a number >= 0, got {head_bias!r}")
+        nn.init.zeros_(self.weight_head.weight)
+        nn.init.constant_(self.weight_head.bias, float(head_bias))
         self.sigma_c = float(sigma_c)
         self.factor = self.net.factor
         if hasattr(self.net, "scaling"):  # the units of a loaded network (super_resolve)
