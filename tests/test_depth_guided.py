@@ -308,19 +308,28 @@ def test_edge_band_of_a_step_and_its_errors():
         guided.edge_band(t, v[:, :5])
 
 
+def _unseen_view(scene, size, view, seed):
+    """A Middlebury 2005 view that is not in the benchmark, cropped to a multiple of 4, with its
+    colour view as the guide and the benchmark's noise model on the x4 input."""
+    from thesislib import data
+    from thesislib.depth import degrade
+    s = data.load_middlebury2005(scene, size=size, view=view)
+    H, W = (np.array(s.disparity.shape) // 4) * 4
+    t, v, g = s.disparity[:H, :W], s.valid[:H, :W], getattr(s, view)[:H, :W]
+    lr = degrade(np.where(v, t, np.median(t[v])), 4, "benchmark", rng=seed, quantize=True)
+    return t, v, g, lr
+
+
 def test_shipped_guided_x4_on_a_map_it_never_saw():
     """Half-size Moebius (other size, half-size disparity units, 8-bit colour guide, holes)."""
-    from thesislib import data
-    from thesislib.depth import degrade, evaluate, upsample
+    from thesislib.depth import evaluate, upsample
     try:
         model = inference.pretrained("guided-x4")
     except Exception as exc:  # pragma: no cover - before the weights are shipped
         pytest.skip(f"guided-x4 not shipped: {exc}")
-    s = data.load_middlebury2005("moebius", size="half", view="left")
-    H, W = (np.array(s.disparity.shape) // 4) * 4
-    t, v, g = s.disparity[:H, :W], s.valid[:H, :W], s.left[:H, :W]
     # the benchmark's noise model on half-size disparities (32-109 px: noisier than training)
-    lr = degrade(np.where(v, t, np.median(t[v])), 4, "benchmark", rng=0, quantize=True)
+    t, v, g, lr = _unseen_view("moebius", "half", "left", 0)
+    H, W = t.shape
     est = inference.super_resolve(model, lr, 4, guide=g)
     assert est.shape == (H, W) and np.isfinite(est).all()
     bic = evaluate(upsample(lr, 4, "bicubic"), t, v)
@@ -371,6 +380,12 @@ def test_guided_pdnet_trained_end_to_end_moves_every_part_at_its_rate_and_has_a_
     guided.train_guided(zero, progress=False)
     head0 = torch.load(tmp_path / "pd0" / "last.pt", weights_only=False)["model"]
     assert head0["weight_head.weight"].abs().max() == 0  # the pitfall head_bias avoids
+    # lr_var 0 (Net only): the layer keeps its start setting, everything else trains
+    frozen = {**cfg, "lr_var": 0, "out_dir": str(tmp_path / "pdn")}
+    guided.train_guided(frozen, progress=False)
+    netonly = torch.load(tmp_path / "pdn" / "last.pt", weights_only=False)["model"]
+    for k, v in start.items():
+        assert torch.equal(netonly[k], v) == k.startswith("variational."), k
     with pytest.raises(ValueError, match="lr_head"):
         guided.load_guided_config({**cfg, "lr_head": 0.0})
     out = tmp_path / "pd.json"
@@ -383,3 +398,26 @@ def test_guided_pdnet_trained_end_to_end_moves_every_part_at_its_rate_and_has_a_
     assert "| PD-Net* (ours) | noisy Middlebury |" in text
     assert "| PD-Net* (thesis, Table 3.10) | noisy Middlebury | 2.062 | 0.757 |" in text
     assert "weight head 0.001" in text and "sigma*tau*L^2" in text
+
+
+def test_shipped_pdnet_guided_x4_verifies_and_works_on_a_view_it_never_saw():
+    """pdnet-guided-x4: sha256 of the manifest, GuidedPDNet; Books third size, RIGHT view (size,
+    view and disparity units not in the benchmark), benchmark noise: beats bicubic; wrong guide."""
+    from thesislib import data
+    from thesislib.depth import evaluate, upsample
+    model = inference.pretrained("pdnet-guided-x4")
+    entry = data.registry()["weights/pdnet-guided-x4.pt"]
+    assert data.sha256_file(data.DATA_DIR / entry.name) == entry.sha256
+    assert isinstance(model, GuidedPDNet) and model.takes_guide
+    assert model.variational.n_iter == 10 and model.weight_head.weight.abs().max() > 0  # trained
+    t, v, g, lr = _unseen_view("books", "third", "right", 1)
+    H, W = t.shape
+    est = inference.super_resolve(model, lr, 4, guide=g)
+    assert est.shape == (H, W) and np.isfinite(est).all()
+    bic = evaluate(upsample(lr, 4, "bicubic"), t, v)
+    got = evaluate(est, t, v)
+    assert got["MAE"] < 0.6 * bic["MAE"] and got["RMSE"] < 0.8 * bic["RMSE"], (got, bic)
+    with pytest.raises(ValueError, match=r"guide must have the high-resolution size"):
+        inference.super_resolve(model, lr, 4, guide=g[:-4])
+    with pytest.raises(ValueError, match="needs"):
+        inference.super_resolve(model, lr, 4)

@@ -626,7 +626,7 @@ GUIDED_TRAIN_DEFAULTS: dict = {
     "lr_net": 1e-4,        # the depth part (pre-trained); 0 freezes it
     "lr_new": 1e-3,        # guidance network, fusion convolutions, weight head
     "lr_head": None,       # the PD weight head's own rate (None: lr_new)
-    "lr_var": 1e-2,        # log(lambda, sigma, tau, theta)
+    "lr_var": 1e-2,        # log(lambda, sigma, tau, theta); 0 freezes them (Net only)
     "batch_size": 8,
     "epochs": 4,
     "patches_per_map": 2,
@@ -685,10 +685,11 @@ def load_guided_config(path_or_dict) -> dict:
         if key == "lr_head" and cfg[key] is None:
             continue
         ok = isinstance(cfg[key], (int, float)) and not isinstance(cfg[key], bool) and (
-            cfg[key] >= 0 if key == "lr_net" else cfg[key] > 0)
+            cfg[key] >= 0 if key in ("lr_net", "lr_var") else cfg[key] > 0)
         if not ok:
-            raise ValueError(f"load_guided_config: {key} must be > 0 (lr_net >= 0: 0 freezes "
-                             f"the depth part), got {cfg[key]!r}")
+            raise ValueError(f"load_guided_config: {key} must be > 0 (lr_net, lr_var >= 0: 0 "
+                             f"freezes the depth part / the variational parameters), got "
+                             f"{cfg[key]!r}")
     # the Net's data and degradations through the PD-Net config reader (one place)
     base = load_train_config({k: cfg[k] for k in ("base", "batch_size", "patches_per_map",
                                                    "patch_size", "val_size", "seed", "threads",
@@ -905,8 +906,11 @@ def train_guided(config, *, resume: bool = True, progress: bool = True,
     else:  # frozen: the guided model is the Net plus what the guide adds (attribution)
         for p in depth:
             p.requires_grad_(False)
-    if var:
+    if var and float(cfg["lr_var"]) > 0:
         groups.append({"params": var, "lr": float(cfg["lr_var"])})
+    else:  # lr_var 0 (Table 3.5 "Net only"): the layer keeps its (convergent) start setting
+        for p in var:
+            p.requires_grad_(False)
     opt = torch.optim.Adam(groups, betas=(0.9, 0.999))
     files = resolve_files(tc["train"])
     maps, guides = load_maps(files), load_guides(files)
@@ -1226,8 +1230,11 @@ def write_guided_card(weights, table_json, out_md, *, command: str, notes: str =
         lines.append(
             f"- from `{cfg['init']}` (epoch 0 = Net+PD*: the guided Net, untrained NLHuber_7 "
             f"with the guide weights, initial setting {cfg['pd']['variational']}, weight head "
-            f"bias {cfg['pd'].get('head_bias', 0.0):g}); trained end "
-            f"to end (Table 3.5 strategy Both): Adam, learning rates depth part "
+            f"bias {cfg['pd'].get('head_bias', 0.0):g}); "
+            + ("every network parameter trained, the variational parameters kept at that "
+               "setting (lr_var 0, Table 3.5 strategy Net only)" if float(cfg["lr_var"]) == 0
+               else "trained end to end (Table 3.5 strategy Both)")
+            + f": Adam, learning rates depth part "
             f"{cfg['lr_net']}, guidance network and fusion {cfg['lr_new']}, weight head "
             f"{cfg['lr_head'] if cfg.get('lr_head') is not None else cfg['lr_new']}, "
             f"variational log-parameters {cfg['lr_var']}; seed {cfg['seed']}; batch "
