@@ -176,3 +176,27 @@ def test_shipped_orientation_nets_on_rotations_and_units_they_never_saw(name):
     assert np.mean(err) < 0.75 * np.mean(ident), (np.mean(err), np.mean(ident))
     # normalisation into the grid: scale and position do not change the input, hence not the estimate
     assert np.mean(modelnet.angular_error(pred_moved, pred, degrees=True)) < 0.5
+
+
+def test_shipped_classifier_is_right_on_80_percent_of_the_250_test_meshes_as_its_results_file_says():
+    """Issue 12's target from the user's side: the raw test meshes through ``classify`` (normalisation,
+    voxelization, grid-octree, network) give at least 80 % accuracy, and the same accuracy as the
+    evaluation recorded in the results file of the shipped run (cached octrees of the training loop) up to
+    one shape."""
+    import json
+
+    from thesislib import data
+    from thesislib.octree import modelnet
+
+    model = models.pretrained("modelnet10-32")
+    test = modelnet.shapes("test")
+    assert len(test) == 250
+    meshes, truth = [], []
+    for s, raw in modelnet.read_member(test):
+        meshes.append(modelnet.load_off(raw, s.member))
+        truth.append(s.cls)
+    pred = models.classify(model, meshes)
+    acc = float(np.mean([p == t for p, t in zip(pred, truth)]))
+    recorded = json.loads(data.path("results/octnet/equal-budget/classification-octnet-r32-s0.json").read_text())
+    assert acc >= 0.80, acc
+    assert abs(acc - recorded["accuracy"]) <= 1 / 250 + 1e-12, (acc, recorded["accuracy"])
