@@ -416,7 +416,9 @@ def test_shipped_pdnet_guided_x4_verifies_and_works_on_a_view_it_never_saw():
     assert est.shape == (H, W) and np.isfinite(est).all()
     bic = evaluate(upsample(lr, 4, "bicubic"), t, v)
     got = evaluate(est, t, v)
-    assert got["MAE"] < 0.6 * bic["MAE"] and got["RMSE"] < 0.8 * bic["RMSE"], (got, bic)
+    # measured: MAE 2.37 / RMSE 3.29 px against bicubic's 11.11 / 14.93 (third-size disparities,
+    # 20-74 px, are far noisier under the benchmark's noise model than the training range)
+    assert got["MAE"] < 0.35 * bic["MAE"] and got["RMSE"] < 0.35 * bic["RMSE"], (got, bic)
     with pytest.raises(ValueError, match=r"guide must have the high-resolution size"):
         inference.super_resolve(model, lr, 4, guide=g[:-4])
     with pytest.raises(ValueError, match="needs"):

@@ -32,6 +32,7 @@ PRETRAINED: dict[str, str] = {
     "net-x4-nf": "weights/net-x4-nf.pt",
     "pdnet-x4": "weights/pdnet-x4.pt",
     "guided-x4": "weights/guided-x4.pt",
+    "pdnet-guided-x4": "weights/pdnet-guided-x4.pt",
 }
 
 
@@ -286,7 +287,9 @@ def pretrained(name: str = "net-x4", *, root: str | os.PathLike | None = None):
         the ×4 Net + NLHuber_7-L2 trained end to end,
         :mod:`thesislib.depth.pdnet`; ``"guided-x4"``: Guided Inverse Net(3), the ×4 Net with a
         guidance network (:mod:`thesislib.depth.guided`, needs ``guide=`` in
-        :func:`super_resolve`); cards in ``data/weights/<name>.md``).
+        :func:`super_resolve`); ``"pdnet-guided-x4"``: PD-Net*, guided-x4 +
+        NLHuber_7-L2 with weights from the network and the guide, needs ``guide=``; cards in
+        ``data/weights/<name>.md``).
     root : path-like, optional
         Data folder (see :func:`thesislib.data.data_dir`).
 
