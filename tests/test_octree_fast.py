@@ -197,8 +197,10 @@ def test_conv3x3x3_and_backward_match_reference(ro, c_out, seed):
 
 # (C_in, C_out) pairs that reach every contraction of the fused kernel: the generic 256-bit one
 # (any channels), AVX-512 "wide" (float C_out % 16 == 0, double C_out % 8 == 0) and "pairs"
-# (float, C_out % 8 == 0, even C_in), plus remainders that are not a multiple of a vector
-KERNEL_CHANNELS = [(1, 1), (3, 5), (8, 8), (6, 24), (8, 16), (5, 8), (2, 40), (9, 12)]
+# (float, C_out % 8 == 0, even C_in), the ResNet's widths (8 ... 64, also swapped as the input
+# gradient uses them), plus remainders that are not a multiple of a vector
+KERNEL_CHANNELS = [(1, 1), (3, 5), (8, 8), (6, 24), (8, 16), (5, 8), (2, 40), (9, 12), (16, 32), (32, 12),
+                   (64, 8), (16, 3)]
 
 
 def _cpu_has_avx512() -> bool:
@@ -260,6 +262,123 @@ def test_conv3x3x3_float32_large_cells_and_chunks():
     dense = F.conv3d(torch.from_numpy(R.to_dense(ro)).double(), w.double(), b.double(), padding=1)
     want = torch.from_numpy(R.ten2oc(dense.numpy(), ro, "avg").data)
     torch.testing.assert_close(got.double(), want, rtol=1e-5, atol=1e-5 * want.abs().max().item())
+
+
+@settings(max_examples=60, deadline=None)
+@given(random_grid_octree(max_n=2, max_side=3, channels=1), st.sampled_from(KERNEL_CHANNELS),
+       st.sampled_from([torch.float32, torch.float64]), st.integers(0, 2 ** 31))
+def test_fused_weight_gradient_equals_oc2col_gemm_and_dense_autograd(ro, chans, dtype, seed):
+    # dL/dW accumulated tree by tree in registers (no column matrix) against two independent
+    # computations: col^T G with oc2col's columns, and torch autograd through dense conv3d (float64)
+    c_in, c_out = chans
+    rng = np.random.default_rng(seed)
+    data = torch.from_numpy(rng.standard_normal((ro.n_leaves, c_in))).requires_grad_()
+    w = torch.from_numpy(rng.standard_normal((c_out, c_in, 3, 3, 3))).requires_grad_()
+    g = torch.from_numpy(rng.standard_normal((ro.n_leaves, c_out)))
+    (pool_to(ro, F.conv3d(dense_of(ro, data), w, padding=1)) * g).sum().backward()
+    fo = fast.from_reference(ro)
+    fo = fast.make_octree(fo.trees, data.detach().to(dtype), fo.grid)
+    gd, gw, gb = fast.conv3x3x3_backward(fo, w.detach().to(dtype), g.to(dtype), need_data=False)
+    assert gd is None and gw.dtype == dtype and gw.shape == w.shape
+    tol = 1e-5 if dtype == torch.float32 else 1e-12
+    scale = float(w.grad.abs().max()) + 1.0
+    close(gw, w.grad, rtol=tol, atol=tol * scale)
+    col = fast.oc2col(fo).double()
+    gemm = (g.T @ col).reshape(c_out, 3, 3, 3, c_in).permute(0, 4, 1, 2, 3)
+    close(gw, gemm, rtol=tol, atol=tol * scale)
+    close(gb, g.sum(0), rtol=tol, atol=tol * (float(g.abs().sum(0).max()) + 1.0))
+    # the input gradient alone: same values as with both, no weight gradient
+    gd1, gw1, _ = fast.conv3x3x3_backward(fo, w.detach().to(dtype), g.to(dtype), need_weight=False)
+    gd2, gw2, _ = fast.conv3x3x3_backward(fo, w.detach().to(dtype), g.to(dtype))
+    assert gw1 is None and torch.equal(gd1, gd2) and torch.equal(gw2, gw)
+    close(gd1, data.grad, rtol=tol, atol=tol * (float(data.grad.abs().max()) + 1.0))
+
+
+def test_fused_weight_gradient_large_float32_is_accurate_and_deterministic():
+    # many trees (several parallel chunks): float32 within 1e-5 of float64 at any thread count,
+    # bit-identical on reruns with the same thread count
+    ro = random_grid_octree_np(np.random.default_rng(2), (2, 6, 5, 7), 8, (0.7, 0.5, 0.4), np.float32)
+    fo = fast.from_reference(ro)
+    w = torch.randn(16, 8, 3, 3, 3)
+    g = torch.randn(fo.n_leaves, 16)
+    _, gw, _ = fast.conv3x3x3_backward(fo, w, g, need_data=False)
+    fo64 = fast.make_octree(fo.trees, fo.data.double(), fo.grid)
+    _, gw64, _ = fast.conv3x3x3_backward(fo64, w.double(), g.double(), need_data=False)
+    torch.testing.assert_close(gw.double(), gw64, rtol=1e-5, atol=1e-5 * gw64.abs().max().item())
+    threads = torch.get_num_threads()
+    try:
+        for t in (threads, 1, threads):
+            torch.set_num_threads(t)
+            _, again, _ = fast.conv3x3x3_backward(fo, w, g, need_data=False)
+            torch.testing.assert_close(again.double(), gw64, rtol=1e-5, atol=1e-5 * gw64.abs().max().item())
+            if t == threads:
+                assert torch.equal(again, gw)
+    finally:
+        torch.set_num_threads(threads)
+
+
+# ------------------------------------------------------------- batch normalisation over leaves
+def _bn_composed(data, vol, weight, bias, eps):
+    """The volume-weighted batch norm as composed torch ops (the oracle of fast.batch_norm)."""
+    v = vol[:, None]
+    m = vol.sum()
+    mean = (v * data).sum(0) / m
+    var = (v * (data - mean) ** 2).sum(0) / m
+    return (data - mean) / torch.sqrt(var + eps) * weight + bias, mean, var
+
+
+@HALF
+@given(random_grid_octree(max_n=2, max_side=3), st.integers(0, 2 ** 31))
+def test_batch_norm_and_backward_equal_composed_torch_ops_and_batchnorm3d(ro, seed):
+    rng = np.random.default_rng(seed)
+    c = ro.channels
+    fo = fast.from_reference(ro)
+    data = (fo.data * 3 + 1).clone().requires_grad_()
+    weight = torch.from_numpy(rng.uniform(0.5, 2, c)).requires_grad_()
+    bias = torch.from_numpy(rng.standard_normal(c)).requires_grad_()
+    vol = fast.leaf_sizes(fo).double() ** 3
+    want, mean, var = _bn_composed(data, vol, weight, bias, 1e-5)
+    out, m, v, r = fast.batch_norm(fo.with_data(data.detach()), weight, bias, 1e-5)
+    close(out.data, want, rtol=1e-10, atol=1e-10)
+    close(m, mean, rtol=1e-12, atol=1e-12)
+    close(v, var, rtol=1e-10, atol=1e-12)
+    close(r, 1 / torch.sqrt(var + 1e-5), rtol=1e-10)
+    # the dense twin: nn.BatchNorm3d (training) on oc2ten(O), read back at the leaves
+    dense = F.batch_norm(fast.to_dense(fo.with_data(data.detach())), None, None, weight.detach(), bias.detach(),
+                         training=True, eps=1e-5)
+    close(out.data, fast.ten2oc(dense, fo, "avg").data, rtol=1e-9, atol=1e-9)
+    g = torch.from_numpy(rng.standard_normal((fo.n_leaves, c)))
+    (want * g).sum().backward()
+    gd, gw, gb = fast.batch_norm_backward(fo.with_data(data.detach()), g, m, r, weight)
+    close(gd, data.grad, rtol=1e-8, atol=1e-9)
+    close(gw, weight.grad, rtol=1e-9, atol=1e-9)
+    close(gb, bias.grad, rtol=1e-9, atol=1e-9)
+    none, gw2, gb2 = fast.batch_norm_backward(fo.with_data(data.detach()), g, m, r, weight, need_data=False)
+    assert none is None and torch.equal(gw2, gw) and torch.equal(gb2, gb)
+
+
+def test_batch_norm_float32_large_is_thread_independent_and_checks_its_arguments():
+    ro = random_grid_octree_np(np.random.default_rng(3), (2, 6, 5, 7), 8, (0.7, 0.5, 0.4), np.float32)
+    fo = fast.from_reference(ro)
+    fo = fo.with_data(fo.data * 5 + 2)
+    w, b = torch.rand(8) + 0.5, torch.randn(8)
+    threads = torch.get_num_threads()
+    try:
+        torch.set_num_threads(1)
+        one = fast.batch_norm(fo, w, b)
+        torch.set_num_threads(max(threads, 2))
+        many = fast.batch_norm(fo, w, b)
+    finally:
+        torch.set_num_threads(threads)
+    for a, e in zip((one[0].data,) + one[1:], (many[0].data,) + many[1:]):
+        assert torch.equal(a, e)
+    vol = fast.leaf_sizes(fo).double() ** 3
+    want, _, _ = _bn_composed(fo.data.double(), vol, w.double(), b.double(), 1e-5)
+    torch.testing.assert_close(one[0].data.double(), want, rtol=1e-5, atol=1e-5)
+    with pytest.raises(ValueError, match="weight"):
+        fast.batch_norm(fo, torch.ones(7), b)
+    with pytest.raises(ValueError, match="grad_y|grad_out|n_leaves"):
+        fast.batch_norm_backward(fo, torch.ones(3, 8), one[1], one[3], w)
 
 
 # ------------------------------------------------------------- pooling / unpooling

@@ -51,6 +51,14 @@ def test_gradcheck_to_dense_and_ten2oc_functions():
         assert gradcheck(lambda t: onn.Ten2OcFunction.apply(t, o, mode), (x,))
 
 
+def test_gradcheck_batchnorm_function_data_weight_bias():
+    o = octree(9, (2, 1, 1, 2), 3, (0.9, 0.5, 0.5))
+    data = (o.data * 2 + 0.5).clone().requires_grad_()
+    w = (torch.rand(3, dtype=torch.float64) + 0.5).requires_grad_()
+    b = torch.randn(3, dtype=torch.float64, requires_grad=True)
+    assert gradcheck(lambda x, ww, bb: onn.OctBatchNormFunction.apply(x, ww, bb, o, 1e-5)[0], (data, w, b))
+
+
 def test_gradcheck_batchnorm_and_concat_modules():
     o = octree(6, (2, 1, 1, 1))
     bn = onn.OctBatchNorm(2).double()
@@ -191,8 +199,8 @@ def test_functions_skip_gradients_not_needed(monkeypatch):
     calls = {"full": 0}
     full = fast.conv3x3x3_backward
 
-    def counting(*args, **kw):
-        calls["full"] += 1
+    def counting(*args, **kw):  # counts the calls that compute the input gradient
+        calls["full"] += bool(kw.get("need_data", True))
         return full(*args, **kw)
 
     monkeypatch.setattr(fast, "conv3x3x3_backward", counting)

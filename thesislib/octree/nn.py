@@ -61,14 +61,10 @@ class OctConv3dFunction(Function):
         g = grad_out.contiguous()
         o = _structure(ctx.structure, data)
         gb = g.sum(0) if (need_b and ctx.has_bias) else None
-        if need_d:
-            gd, gw, _ = fast.conv3x3x3_backward(o, weight, g)
-            return gd, (gw if need_w else None), gb, None
-        gw = None
-        if need_w:  # no input gradient (e.g. the first layer): dL/dW = col^T G from oc2col alone
-            c_out, c_in = weight.shape[:2]
-            gw = torch.empty_like(weight).copy_((g.T @ fast.oc2col(o)).reshape(c_out, 3, 3, 3, c_in).permute(0, 4, 1, 2, 3))
-        return None, gw, gb, None
+        if not (need_d or need_w):
+            return None, None, gb, None
+        gd, gw, _ = fast.conv3x3x3_backward(o, weight, g, need_data=need_d, need_weight=need_w)
+        return gd, gw, gb, None
 
 
 class GridPoolFunction(Function):
@@ -164,6 +160,38 @@ class Ten2OcFunction(Function):
             return None, None, None
         (x,) = ctx.saved_tensors
         return fast.ten2oc_backward(x.contiguous(), ctx.structure, grad.contiguous(), ctx.mode), None, None
+
+
+class OctBatchNormFunction(Function):
+    """Autograd Function of :func:`thesislib.octree.fast.batch_norm` (training mode).
+
+    ``apply(data, weight, bias, structure, eps) -> (out_data, mean, var)``; mean and the biased
+    var are non-differentiable outputs for the running statistics.
+
+    .. math:: O^\\text{out}_{\\ell c} = \\gamma_c \\frac{O_{\\ell c} - \\mu_c}{\\sqrt{\\sigma_c^2 + \\epsilon}} + \\beta_c,
+              \\quad \\mu, \\sigma^2 \\text{ weighted by } |\\Omega_\\ell|
+
+    Thesis: §4.4.1 (batch normalisation in the OctNet ResNet, Fig. 4.13)
+    """
+
+    @staticmethod
+    def forward(ctx, data, weight, bias, structure, eps):
+        o = _structure(structure, data)
+        out, mean, var, invstd = fast.batch_norm(o, weight, bias, eps)
+        ctx.save_for_backward(data, mean, invstd, weight)
+        ctx.structure = structure
+        ctx.mark_non_differentiable(mean, var)
+        return out.data, mean, var
+
+    @staticmethod
+    def backward(ctx, grad_out, _gm, _gv):
+        need_d, need_w, need_b = ctx.needs_input_grad[:3]
+        if not (need_d or need_w or need_b):
+            return None, None, None, None, None
+        data, mean, invstd, weight = ctx.saved_tensors
+        gd, gw, gb = fast.batch_norm_backward(_structure(ctx.structure, data), grad_out.contiguous(), mean, invstd,
+                                              weight, need_data=need_d)
+        return gd, (gw if need_w else None), (gb if need_b else None), None, None
 
 
 def _sample_bounds(o: GridOctree) -> list[int]:
@@ -373,17 +401,15 @@ class OctBatchNorm(nn.Module):
             raise ValueError(f"OctBatchNorm: input has {o.channels} channels, expects {self.num_features}")
         x = o.data
         if self.training:
-            vol = fast.leaf_sizes(o).to(x.dtype).pow(3)[:, None]
-            m = vol.sum()
-            mean = (vol * x).sum(0) / m
-            var = (vol * (x - mean) ** 2).sum(0) / m
+            y, mean, var = OctBatchNormFunction.apply(x, self.weight.to(x.dtype), self.bias.to(x.dtype), o, self.eps)
             with torch.no_grad():
+                m = o.n_blocks * 512  # sum of the leaf volumes: every voxel of the grid
                 self.num_batches_tracked += 1
                 self.running_mean.mul_(1 - self.momentum).add_(self.momentum * mean.to(self.running_mean.dtype))
                 unbiased = var * (m / (m - 1)) if m > 1 else var
                 self.running_var.mul_(1 - self.momentum).add_(self.momentum * unbiased.to(self.running_var.dtype))
-        else:
-            mean, var = self.running_mean.to(x.dtype), self.running_var.to(x.dtype)
+            return GridOctree(o.trees, y, o.prefix_leafs, o.grid)
+        mean, var = self.running_mean.to(x.dtype), self.running_var.to(x.dtype)
         y = (x - mean) / torch.sqrt(var + self.eps) * self.weight.to(x.dtype) + self.bias.to(x.dtype)
         return GridOctree(o.trees, y.contiguous(), o.prefix_leafs, o.grid)
 

@@ -1,5 +1,5 @@
-// Octree convolution (Eq. 4.10): a fused direct kernel for the forward pass, oc2col + GEMM for
-// the weight gradient.
+// Octree convolution (Eq. 4.10): fused direct kernels for the forward pass and the weight
+// gradient (the input gradient is the forward kernel with the flipped, transposed weights).
 //
 // out_i = b + (1/|Q_i|) sum_{p in Q_i} sum_k W_k x(p + k)
 //       = b + sum_k W_k col_i[k],   col_i[k] = (1/|Q_i|) sum_{q in Q_i + k} x(q),
@@ -20,8 +20,10 @@
 //     unsplit_column); these rows are contracted 8 at a time.
 // The contraction has a generic 256-bit version and two AVX-512 ones, chosen per call from the
 // channel counts and the CPU (Kernel); the hot loops are compiled for x86-64, -v3 and -v4.
-// oc2col writes the same columns to memory (for grad W = col^T grad_out, and as the oracle of
-// the fused kernel: conv3x3x3_gemm = oc2col + one GEMM per chunk of leaves).
+// The weight gradient walks the same patches: 8 columns at a time are multiplied by 8 rows of
+// grad_out into a thread's [27][C][C_out] accumulator (accumulate8), no column written.
+// oc2col writes the same columns to memory (the oracle of the fused kernels:
+// conv3x3x3_gemm = oc2col + one GEMM per chunk of leaves; tests compare col^T G too).
 #include "octree.h"
 
 #include <type_traits>
@@ -430,6 +432,67 @@ inline void contract8(const T* const* xs, const int64_t* koff, const Weights<T>&
   for (; co < K.Co; ++co) contract8_one(xs, koff, K.C, K.Co, co, K.W, K.bias, outs);
 }
 
+// ------------------------------------------------------------------- the weight gradient
+// The transposed contraction: A[(k * C + ci) * Co + co] += sum_{m < 8} xs[m][koff[k] + ci] * gs[m][co]
+// (8 columns times 8 output-gradient rows, summed into a thread's [27][C][C_out] accumulator);
+// the gradient rows of one vector of output channels stay in registers while the 27 C rows of A
+// stream through (two partial sums per row shorten the FMA chains).
+template <typename T>
+inline void accumulate8(const T* const* xs, const int64_t* koff, int64_t C, int64_t Co, const T* const* gs, T* A) {
+  using V = vec_t<T>;
+  int64_t co0 = 0;
+  for (; co0 + kLanes<T> <= Co; co0 += kLanes<T>) {
+    V g[8];
+#pragma GCC unroll 8
+    for (int m = 0; m < 8; ++m) g[m] = vload(gs[m] + co0);
+    for (int k = 0; k < 27; ++k) {
+      const int64_t ko = koff[k];
+      T* ak = A + k * C * Co + co0;
+      for (int64_t ci = 0; ci < C; ++ci) {
+        V a0 = vload(ak + ci * Co), a1 = xs[1][ko + ci] * g[1];
+        a0 += xs[0][ko + ci] * g[0];
+#pragma GCC unroll 3
+        for (int m = 2; m < 8; m += 2) {
+          a0 += xs[m][ko + ci] * g[m];
+          a1 += xs[m + 1][ko + ci] * g[m + 1];
+        }
+        vstore(ak + ci * Co, a0 + a1);
+      }
+    }
+  }
+  for (; co0 < Co; ++co0)
+    for (int k = 0; k < 27; ++k)
+      for (int64_t ci = 0; ci < C; ++ci) {
+        T a = T(0);
+        for (int m = 0; m < 8; ++m) a += xs[m][koff[k] + ci] * gs[m][co0];
+        A[(k * C + ci) * Co + co0] += a;
+      }
+}
+
+// The 8 column rows a contraction reads, in the two layouts that occur: kStrided, the rows of
+// cells of size >= 2 in the scratch (27 C apart), and kSiblings, the 8 size-1 siblings of a
+// depth-2 cell read straight from the patch; x0 is the first row.
+enum class Rows { kStrided, kSiblings };
+
+inline int64_t row_off(Rows R, int m, int64_t C) {
+  if (R == Rows::kStrided) return static_cast<int64_t>(m) * 27 * C;
+  return static_cast<int64_t>((((m >> 2) & 1) * kP + ((m >> 1) & 1)) * kP + (m & 1)) * C;
+}
+
+template <typename T, Rows R>
+inline void contract_rows(const T* x0, const int64_t* koff, const Weights<T>& K, T* const* outs) {
+  const T* xs[8];
+  for (int m = 0; m < 8; ++m) xs[m] = x0 + row_off(R, m, K.C);
+  contract8(xs, koff, K, outs);
+}
+
+template <typename T, Rows R>
+inline void accumulate_rows(const T* x0, const int64_t* koff, int64_t C, int64_t Co, const T* const* gs, T* A) {
+  const T* xs[8];
+  for (int m = 0; m < 8; ++m) xs[m] = x0 + row_off(R, m, C);
+  accumulate8(xs, koff, C, Co, gs, A);
+}
+
 // Scratch of one thread: the patch, 8 column rows, a dummy output row.
 template <typename T>
 struct Scratch {
@@ -475,39 +538,70 @@ inline void walk_tree(const View<T>& V, int64_t t, T* P, Cell&& cell, Group&& gr
   }
 }
 
+// Walks trees [t0, t1) and hands out their columns 8 at a time: cells(n, rows) after the columns
+// of n <= 8 cells of size >= 2 (global leaf rows rows[0..n)) were written to S.rows (27 C apart;
+// rows n..7 hold finite leftovers), and siblings(row0, x0) for the 8 size-1 siblings with global
+// leaf rows row0 .. row0+7, whose columns are read from the patch at x0 (Rows::kSiblings).
+template <typename T, typename Cells, typename Siblings>
+inline void for_column_blocks(const View<T>& V, int64_t t0, int64_t t1, Scratch<T>& S, Cells&& cells,
+                              Siblings&& siblings) {
+  const int64_t K = 27 * V.C;
+  int64_t rows[8];
+  int n = 0;
+  for (int64_t t = t0; t < t1; ++t) {
+    const int64_t r0 = V.prefix[t];
+    walk_tree(V, t, S.P.data(),
+              [&](int di, auto&& column) {
+                column(S.rows.data() + n * K);
+                rows[n] = r0 + di;
+                if (++n == 8) { cells(8, rows); n = 0; }
+              },
+              [&](int di, const int64_t* off) { siblings(r0 + di, S.P.data() + off[0]); });
+  }
+  if (n > 0) cells(n, rows);
+}
+
 // Fused forward of trees [t0, t1) into the output rows of those trees.
 template <typename T>
 inline void conv_trees(const View<T>& V, const Weights<T>& Wt, T* out, int64_t t0, int64_t t1, Scratch<T>& S) {
-  const int64_t C = V.C, K = 27 * C, Co = Wt.Co;
+  const int64_t C = V.C, Co = Wt.Co;
   int64_t kpatch[27], krow[27];
   patch_offsets(C, kpatch);
   for (int k = 0; k < 27; ++k) krow[k] = k * C;
-  const T* xs[8];
   T* outs[8];
-  int n = 0;  // pending rows of cells of size >= 2, contracted 8 at a time
-  auto flush = [&] {
-    for (int m = n; m < 8; ++m) { xs[m] = S.rows.data(); outs[m] = S.dummy.data(); }
-    contract8(xs, krow, Wt, outs);
-    n = 0;
-  };
-  for (int64_t t = t0; t < t1; ++t) {
-    T* ot = out + static_cast<int64_t>(V.prefix[t]) * Co;
-    walk_tree(V, t, S.P.data(),
-              [&](int di, auto&& column) {
-                T* row = S.rows.data() + n * K;
-                column(row);
-                xs[n] = row;
-                outs[n] = ot + static_cast<int64_t>(di) * Co;
-                if (++n == 8) flush();
-              },
-              [&](int di, const int64_t* off) {
-                const T* sx[8];
-                T* so[8];
-                for (int m = 0; m < 8; ++m) { sx[m] = S.P.data() + off[m]; so[m] = ot + static_cast<int64_t>(di + m) * Co; }
-                contract8(sx, kpatch, Wt, so);
-              });
-  }
-  if (n > 0) flush();
+  for_column_blocks(V, t0, t1, S,
+                    [&](int n, const int64_t* rows) {  // the outputs of rows n..7 go to the dummy row
+                      for (int m = 0; m < 8; ++m) outs[m] = m < n ? out + rows[m] * Co : S.dummy.data();
+                      contract_rows<T, Rows::kStrided>(S.rows.data(), krow, Wt, outs);
+                    },
+                    [&](int64_t row0, const T* x0) {
+                      for (int m = 0; m < 8; ++m) outs[m] = out + (row0 + m) * Co;
+                      contract_rows<T, Rows::kSiblings>(x0, kpatch, Wt, outs);
+                    });
+}
+
+// Weight gradient of trees [t0, t1): A += col^T G over their leaves, without writing col; g holds
+// the output gradient rows, zero a zero row of C_out.
+template <typename T>
+inline void wgrad_trees(const View<T>& V, const T* g, int64_t Co, const T* zero, T* A, int64_t t0, int64_t t1,
+                        Scratch<T>& S) {
+  const int64_t C = V.C, K = 27 * C;
+  int64_t kpatch[27], krow[27];
+  patch_offsets(C, kpatch);
+  for (int k = 0; k < 27; ++k) krow[k] = k * C;
+  const T* gs[8];
+  for_column_blocks(V, t0, t1, S,
+                    [&](int n, const int64_t* rows) {  // rows n..7: zero columns times a zero gradient row
+                      for (int m = 0; m < 8; ++m) {
+                        if (m >= n) zero_c(S.rows.data() + m * K, K);
+                        gs[m] = m < n ? g + rows[m] * Co : zero;
+                      }
+                      accumulate_rows<T, Rows::kStrided>(S.rows.data(), krow, C, Co, gs, A);
+                    },
+                    [&](int64_t row0, const T* x0) {
+                      for (int m = 0; m < 8; ++m) gs[m] = g + (row0 + m) * Co;
+                      accumulate_rows<T, Rows::kSiblings>(x0, kpatch, C, Co, gs, A);
+                    });
 }
 
 // Columns of trees [t0, t1) into col (row r at col + (r - prefix[t0]) * 27 C; column index k * C + ci,
@@ -543,6 +637,14 @@ OCTREE_HOT void conv_trees_hot(const View<float>& V, const Weights<float>& W, fl
 OCTREE_HOT void conv_trees_hot(const View<double>& V, const Weights<double>& W, double* out, int64_t t0, int64_t t1,
                                Scratch<double>& S) {
   conv_trees(V, W, out, t0, t1, S);
+}
+OCTREE_HOT void wgrad_trees_hot(const View<float>& V, const float* g, int64_t Co, const float* zero, float* A,
+                                int64_t t0, int64_t t1, Scratch<float>& S) {
+  wgrad_trees(V, g, Co, zero, A, t0, t1, S);
+}
+OCTREE_HOT void wgrad_trees_hot(const View<double>& V, const double* g, int64_t Co, const double* zero, double* A,
+                                int64_t t0, int64_t t1, Scratch<double>& S) {
+  wgrad_trees(V, g, Co, zero, A, t0, t1, S);
 }
 OCTREE_HOT void column_trees_hot(const View<float>& V, int64_t t0, int64_t t1, float* col, Scratch<float>& S) {
   column_trees(V, t0, t1, col, S);
@@ -694,7 +796,7 @@ at::Tensor conv3x3x3_gemm(const at::Tensor& trees, const at::Tensor& prefix, con
 
 std::vector<at::Tensor> conv3x3x3_backward(const at::Tensor& trees, const at::Tensor& prefix, const at::Tensor& data,
                                            std::vector<int64_t> grid, const at::Tensor& weight,
-                                           const at::Tensor& grad_out) {
+                                           const at::Tensor& grad_out, bool need_data, bool need_weight) {
   Grid G = check_structure(trees, prefix, grid, "conv3x3x3_backward");
   check_data(trees, prefix, data, "conv3x3x3_backward");
   check_weight(weight, data, "conv3x3x3_backward");
@@ -702,26 +804,40 @@ std::vector<at::Tensor> conv3x3x3_backward(const at::Tensor& trees, const at::Te
   const int64_t C = data.size(1), Co = weight.size(0), L = data.size(0);
   TORCH_CHECK_VALUE(grad_out.size(1) == Co && grad_out.scalar_type() == data.scalar_type(),
               "conv3x3x3_backward: grad_out must be [n_leaves, ", Co, "] of data's dtype, got ", grad_out.sizes());
-  // grad weight = sum over chunks col^T grad_out; grad bias = sum of grad_out
-  auto gw = at::zeros({Co, 27 * C}, data.options());
-  AT_DISPATCH_FLOATING_TYPES(data.scalar_type(), "conv3x3x3_backward", [&] {
-    const View<scalar_t> V = make_view<scalar_t>(trees, prefix, data, G);
-    std::vector<at::Tensor> partial(at::get_num_threads());
-    for_column_pieces(V, L, data.options(), [&](const at::Tensor& c, int64_t r0, int64_t r1) {
-      at::Tensor& acc = partial[at::get_thread_num()];
-      if (!acc.defined()) acc = at::zeros({Co, 27 * C}, data.options());
-      acc.addmm_(grad_out.narrow(0, r0, r1 - r0).t(), c);
+  // grad weight = col^T grad_out, accumulated tree by tree without writing col (wgrad_trees); one
+  // accumulator per parallel chunk, summed in chunk order (deterministic for a thread count)
+  at::Tensor gw;
+  if (need_weight) {
+    gw = at::zeros({27 * C, Co}, data.options());
+    AT_DISPATCH_FLOATING_TYPES(data.scalar_type(), "conv3x3x3_backward", [&] {
+      const View<scalar_t> V = make_view<scalar_t>(trees, prefix, data, G);
+      const auto bounds = balanced_bounds(V.prefix, G.blocks(), L, 4 * at::get_num_threads());
+      const int64_t n_pieces = static_cast<int64_t>(bounds.size()) - 1;
+      std::vector<at::Tensor> partial(std::max<int64_t>(n_pieces, 0));
+      const scalar_t* g = grad_out.data_ptr<scalar_t>();
+      at::parallel_for(0, n_pieces, 1, [&](int64_t p0, int64_t p1) {
+        at::Tensor acc = at::zeros({27 * C, Co}, data.options());
+        std::vector<scalar_t> zero(std::max<int64_t>(Co, 1), scalar_t(0));
+        Scratch<scalar_t> S(C, Co);
+        for (int64_t p = p0; p < p1; ++p)
+          wgrad_trees_hot(V, g, Co, zero.data(), acc.data_ptr<scalar_t>(), bounds[p], bounds[p + 1], S);
+        partial[p0] = acc;
+      });
+      for (auto& p : partial) if (p.defined()) gw.add_(p);
     });
-    for (auto& p : partial) if (p.defined()) gw.add_(p);
-  });
+    gw = gw.view({3, 3, 3, C, Co}).permute({4, 3, 0, 1, 2}).contiguous();
+  }
   auto gb = grad_out.sum(0);
   // grad data_j = |Q_j| * conv(O with data g / |Q|, flipped and transposed W)_j: the adjoint of
   // "average over Q_i of a correlation" is "sum over Q_j of a correlation with the flipped kernel"
-  auto vol = leaf_sizes(trees, prefix, grid).to(data.scalar_type()).pow(3).unsqueeze(1);
-  auto wflip = weight.flip({2, 3, 4}).transpose(0, 1).contiguous();
-  auto zero = at::zeros({C}, data.options());
-  auto gdata = conv3x3x3(trees, prefix, (grad_out / vol).contiguous(), grid, wflip, zero).mul_(vol);
-  return {gdata, gw.view({Co, 3, 3, 3, C}).permute({0, 4, 1, 2, 3}).contiguous(), gb};
+  at::Tensor gdata;
+  if (need_data) {
+    auto vol = leaf_sizes(trees, prefix, grid).to(data.scalar_type()).pow(3).unsqueeze(1);
+    auto wflip = weight.flip({2, 3, 4}).transpose(0, 1).contiguous();
+    auto zero = at::zeros({C}, data.options());
+    gdata = conv3x3x3(trees, prefix, (grad_out / vol).contiguous(), grid, wflip, zero).mul_(vol);
+  }
+  return {gdata, gw, gb};
 }
 
 }  // namespace octree

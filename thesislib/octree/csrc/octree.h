@@ -169,6 +169,14 @@ at::Tensor refine_data(const at::Tensor& trees, const at::Tensor& prefix, const 
 at::Tensor voxel_rows(const at::Tensor& trees, const at::Tensor& prefix, std::vector<int64_t> grid,
                       const at::Tensor& coords);
 
+std::vector<at::Tensor> from_occupancy(const at::Tensor& occ);
+std::vector<at::Tensor> batch_norm_forward(const at::Tensor& trees, const at::Tensor& prefix, std::vector<int64_t> grid,
+                                           const at::Tensor& x, const at::Tensor& weight, const at::Tensor& bias,
+                                           double eps);
+std::vector<at::Tensor> batch_norm_backward(const at::Tensor& trees, const at::Tensor& prefix, std::vector<int64_t> grid,
+                                            const at::Tensor& x, const at::Tensor& grad_y, const at::Tensor& mean,
+                                            const at::Tensor& invstd, const at::Tensor& weight, bool need_x);
+
 // conv.cpp
 bool set_wide_kernels(bool on);
 std::string conv_kernel(int64_t C, int64_t Co, const std::string& dtype);
@@ -178,6 +186,7 @@ at::Tensor conv3x3x3(const at::Tensor& trees, const at::Tensor& prefix, const at
 at::Tensor conv3x3x3_gemm(const at::Tensor& trees, const at::Tensor& prefix, const at::Tensor& data, std::vector<int64_t> grid,
                           const at::Tensor& weight, const at::Tensor& bias);
 std::vector<at::Tensor> conv3x3x3_backward(const at::Tensor& trees, const at::Tensor& prefix, const at::Tensor& data,
-                                           std::vector<int64_t> grid, const at::Tensor& weight, const at::Tensor& grad_out);
+                                           std::vector<int64_t> grid, const at::Tensor& weight, const at::Tensor& grad_out,
+                                           bool need_data = true, bool need_weight = true);
 
 }  // namespace octree

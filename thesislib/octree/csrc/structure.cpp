@@ -584,4 +584,222 @@ at::Tensor voxel_rows(const at::Tensor& trees, const at::Tensor& prefix, std::ve
   return out;
 }
 
+// ------------------------------------------------------------------ occupancy grids (§4.4.1)
+// The finest-level structure of a bool occupancy grid in one pass: a cell of depth 0, 1 or 2 is
+// split iff one of its voxels is occupied; the data is 1 for occupied voxels (all size-1 leaves)
+// and 0 elsewhere (a larger leaf holds no occupied voxel, so its average is 0).
+std::vector<at::Tensor> from_occupancy(const at::Tensor& occ) {
+  TORCH_CHECK_VALUE(occ.device().is_cpu(), "from_occupancy: occ must be a CPU tensor");
+  TORCH_CHECK_TYPE(occ.scalar_type() == at::kBool, "from_occupancy: occ must be bool, got ", occ.scalar_type());
+  TORCH_CHECK_VALUE(occ.is_contiguous() && occ.dim() == 4 && occ.size(0) > 0 && occ.size(1) > 0 && occ.size(2) > 0 &&
+                        occ.size(3) > 0 && occ.size(1) % 8 == 0 && occ.size(2) % 8 == 0 && occ.size(3) % 8 == 0,
+                    "from_occupancy: occ must be contiguous (N, 8D, 8H, 8W) with sides positive multiples of 8, got ",
+                    occ.sizes());
+  Grid G{occ.size(0), occ.size(1) / 8, occ.size(2) / 8, occ.size(3) / 8};
+  const int64_t Hd = 8 * G.h, Wd = 8 * G.w;
+  const bool* op = occ.data_ptr<bool>();
+  auto voxel = [&](int64_t i, int d, int h, int w) {  // local voxel (d, h, w) of tree i
+    int64_t gn, gd, gh, gw;
+    G.split(i, gn, gd, gh, gw);
+    return op[((gn * 8 * G.d + 8 * gd + d) * Hd + 8 * gh + h) * Wd + 8 * gw + w];
+  };
+  auto trees = at::zeros({G.blocks(), 4}, occ.options().dtype(at::kInt));
+  int32_t* tp = trees.data_ptr<int32_t>();
+  at::parallel_for(0, G.blocks(), kGrain, [&](int64_t b0, int64_t b1) {
+    for (int64_t i = b0; i < b1; ++i) {
+      int64_t gn, gd, gh, gw;
+      G.split(i, gn, gd, gh, gw);
+      int32_t* t = tp + 4 * i;
+      for (int d = 0; d < 8; ++d)
+        for (int h = 0; h < 8; ++h) {
+          const bool* row = op + ((gn * 8 * G.d + 8 * gd + d) * Hd + 8 * gh + h) * Wd + 8 * gw;
+          for (int w = 0; w < 8; ++w) {
+            if (!row[w]) continue;
+            const int b1 = 1 + ((d >> 2) << 2) + ((h >> 2) << 1) + (w >> 2);
+            setbit(t, 0);
+            setbit(t, b1);
+            setbit(t, child_bit(b1, (((d >> 1) & 1) << 2) + (((h >> 1) & 1) << 1) + ((w >> 1) & 1)));
+          }
+        }
+    }
+  });
+  auto prefix = prefix_from_counts(leaf_counts(trees));
+  auto data = at::zeros({total_leaves(trees, prefix), 1}, occ.options().dtype(at::kFloat));
+  float* dp = data.data_ptr<float>();
+  const int32_t* pre = prefix.data_ptr<int32_t>();
+  at::parallel_for(0, G.blocks(), kGrain, [&](int64_t b0, int64_t b1) {
+    for (int64_t i = b0; i < b1; ++i) {
+      const int32_t* t = tp + 4 * i;
+      if (!isset(t, 0)) continue;
+      for_each_leaf(t, [&](int, int di, int d, int h, int w, int s) {
+        if (s == 1 && voxel(i, d, h, w)) dp[pre[i] + di] = 1.0f;
+      });
+    }
+  });
+  return {trees, prefix, data};
+}
+
+// ------------------------------------------------------------------ batch normalisation over leaves
+// nn.BatchNorm3d on oc2ten(O) in terms of leaves: every statistic weights leaf l by its volume
+// v_l = s_l^3, M = sum_l v_l (training mode; §4.4.1).  Sums are taken in double over fixed blocks of
+// leaves and added in block order, so the result does not depend on the number of threads.
+namespace {
+constexpr int64_t kBnBlock = 2048;  // leaves per partial sum
+
+// v_l = s_l^3 of every leaf (the cell volume of Eq. 4.10's averages)
+template <typename T>
+std::vector<T> leaf_volumes(const at::Tensor& trees, const at::Tensor& prefix, const Grid& G, int64_t L) {
+  std::vector<T> vol(L);
+  const int32_t* t = tree_ptr(trees);
+  const int32_t* pre = prefix.data_ptr<int32_t>();
+  at::parallel_for(0, G.blocks(), 256, [&](int64_t b0, int64_t b1) {
+    for (int64_t i = b0; i < b1; ++i) {
+      T* vi = vol.data() + pre[i];
+      if (!isset(t + 4 * i, 0)) { vi[0] = T(512); continue; }
+      for_each_leaf(t + 4 * i, [&](int, int di, int, int, int, int s) { vi[di] = static_cast<T>(s * s * s); });
+    }
+  });
+  return vol;
+}
+
+// out[c] = sum_l f(l, c) over all leaves, blockwise in double, blocks added in order
+template <typename F>
+std::vector<double> leaf_sums(int64_t L, int64_t C, int64_t n_sums, F&& f) {
+  const int64_t nblk = (L + kBnBlock - 1) / kBnBlock;
+  std::vector<double> part(static_cast<size_t>(nblk * n_sums * C), 0.0);
+  at::parallel_for(0, nblk, 1, [&](int64_t k0, int64_t k1) {
+    for (int64_t k = k0; k < k1; ++k) f(k * kBnBlock, std::min(L, (k + 1) * kBnBlock), part.data() + k * n_sums * C);
+  });
+  std::vector<double> out(static_cast<size_t>(n_sums * C), 0.0);
+  for (int64_t k = 0; k < nblk; ++k)
+    for (int64_t j = 0; j < n_sums * C; ++j) out[j] += part[k * n_sums * C + j];
+  return out;
+}
+}  // namespace
+
+std::vector<at::Tensor> batch_norm_forward(const at::Tensor& trees, const at::Tensor& prefix, std::vector<int64_t> grid,
+                                           const at::Tensor& x, const at::Tensor& weight, const at::Tensor& bias,
+                                           double eps) {
+  Grid G = check_structure(trees, prefix, grid, "batch_norm_forward");
+  check_data(trees, prefix, x, "batch_norm_forward");
+  const int64_t L = x.size(0), C = x.size(1);
+  for (const auto* p : {&weight, &bias}) {
+    check_float(*p, "weight/bias", "batch_norm_forward");
+    TORCH_CHECK_VALUE(p->dim() == 1 && p->size(0) == C && p->scalar_type() == x.scalar_type(),
+                      "batch_norm_forward: weight and bias must be [", C, "] of the data's dtype, got ", p->sizes());
+  }
+  auto y = at::empty_like(x);
+  auto mean = at::empty({C}, x.options()), var = at::empty({C}, x.options()), invstd = at::empty({C}, x.options());
+  AT_DISPATCH_FLOATING_TYPES(x.scalar_type(), "batch_norm_forward", [&] {
+    const auto vol = leaf_volumes<scalar_t>(trees, prefix, G, L);
+    const scalar_t* xp = x.data_ptr<scalar_t>();
+    double M = 0;
+    for (int64_t b = 0; b < L; b += kBnBlock) {  // exact: volumes are integers < 2^53
+      double s = 0;
+      for (int64_t l = b; l < std::min(L, b + kBnBlock); ++l) s += vol[l];
+      M += s;
+    }
+    const auto s1 = leaf_sums(L, C, 1, [&](int64_t l0, int64_t l1, double* o) {
+      for (int64_t l = l0; l < l1; ++l) {
+        const double v = vol[l];
+        const scalar_t* xl = xp + l * C;
+        for (int64_t c = 0; c < C; ++c) o[c] += v * xl[c];
+      }
+    });
+    std::vector<double> mu(C);
+    for (int64_t c = 0; c < C; ++c) mu[c] = M > 0 ? s1[c] / M : 0.0;
+    const auto s2 = leaf_sums(L, C, 1, [&](int64_t l0, int64_t l1, double* o) {  // two-pass variance
+      for (int64_t l = l0; l < l1; ++l) {
+        const double v = vol[l];
+        const scalar_t* xl = xp + l * C;
+        for (int64_t c = 0; c < C; ++c) { const double d = xl[c] - mu[c]; o[c] += v * d * d; }
+      }
+    });
+    scalar_t* mp = mean.data_ptr<scalar_t>();
+    scalar_t* vp = var.data_ptr<scalar_t>();
+    scalar_t* rp = invstd.data_ptr<scalar_t>();
+    std::vector<scalar_t> a(C), b(C);  // y = a x + b
+    const scalar_t* w = weight.data_ptr<scalar_t>();
+    const scalar_t* bb = bias.data_ptr<scalar_t>();
+    for (int64_t c = 0; c < C; ++c) {
+      const double vr = M > 0 ? s2[c] / M : 0.0, r = 1.0 / std::sqrt(vr + eps);
+      mp[c] = static_cast<scalar_t>(mu[c]);
+      vp[c] = static_cast<scalar_t>(vr);
+      rp[c] = static_cast<scalar_t>(r);
+      a[c] = static_cast<scalar_t>(w[c] * r);
+      b[c] = static_cast<scalar_t>(bb[c] - w[c] * r * mu[c]);
+    }
+    scalar_t* yp = y.data_ptr<scalar_t>();
+    at::parallel_for(0, L, 4096, [&](int64_t l0, int64_t l1) {
+      for (int64_t l = l0; l < l1; ++l)
+        for (int64_t c = 0; c < C; ++c) yp[l * C + c] = a[c] * xp[l * C + c] + b[c];
+    });
+  });
+  return {y, mean, var, invstd};
+}
+
+std::vector<at::Tensor> batch_norm_backward(const at::Tensor& trees, const at::Tensor& prefix, std::vector<int64_t> grid,
+                                            const at::Tensor& x, const at::Tensor& grad_y, const at::Tensor& mean,
+                                            const at::Tensor& invstd, const at::Tensor& weight, bool need_x) {
+  Grid G = check_structure(trees, prefix, grid, "batch_norm_backward");
+  check_data(trees, prefix, x, "batch_norm_backward");
+  check_data(trees, prefix, grad_y, "batch_norm_backward (grad_y)");
+  const int64_t L = x.size(0), C = x.size(1);
+  TORCH_CHECK_VALUE(grad_y.size(1) == C && grad_y.scalar_type() == x.scalar_type(),
+                    "batch_norm_backward: grad_y must be [n_leaves, ", C, "] of the data's dtype");
+  for (const auto* p : {&mean, &invstd, &weight}) {
+    check_float(*p, "mean/invstd/weight", "batch_norm_backward");
+    TORCH_CHECK_VALUE(p->dim() == 1 && p->size(0) == C && p->scalar_type() == x.scalar_type(),
+                      "batch_norm_backward: mean, invstd and weight must be [", C, "] of the data's dtype");
+  }
+  auto gw = at::empty({C}, x.options()), gb = at::empty({C}, x.options());
+  at::Tensor gx;
+  AT_DISPATCH_FLOATING_TYPES(x.scalar_type(), "batch_norm_backward", [&] {
+    const scalar_t* xp = x.data_ptr<scalar_t>();
+    const scalar_t* gp = grad_y.data_ptr<scalar_t>();
+    const scalar_t* mp = mean.data_ptr<scalar_t>();
+    const scalar_t* rp = invstd.data_ptr<scalar_t>();
+    // sum_l g_l and sum_l g_l xhat_l (unweighted: the loss sees every leaf once)
+    const auto s = leaf_sums(L, C, 2, [&](int64_t l0, int64_t l1, double* o) {
+      for (int64_t l = l0; l < l1; ++l)
+        for (int64_t c = 0; c < C; ++c) {
+          const double g = gp[l * C + c];
+          o[c] += g;
+          o[C + c] += g * ((xp[l * C + c] - mp[c]) * rp[c]);
+        }
+    });
+    scalar_t* gwp = gw.data_ptr<scalar_t>();
+    scalar_t* gbp = gb.data_ptr<scalar_t>();
+    for (int64_t c = 0; c < C; ++c) { gbp[c] = static_cast<scalar_t>(s[c]); gwp[c] = static_cast<scalar_t>(s[C + c]); }
+    if (!need_x) return;
+    const auto vol = leaf_volumes<scalar_t>(trees, prefix, G, L);
+    double M = 0;
+    for (int64_t b = 0; b < L; b += kBnBlock) {
+      double sm = 0;
+      for (int64_t l = b; l < std::min(L, b + kBnBlock); ++l) sm += vol[l];
+      M += sm;
+    }
+    // dL/dx_l = gamma r (g_l - v_l / M (sum g + xhat_l sum g xhat))
+    const scalar_t* w = weight.data_ptr<scalar_t>();
+    std::vector<scalar_t> k(C), sg(C), sgx(C);
+    for (int64_t c = 0; c < C; ++c) {
+      k[c] = static_cast<scalar_t>(w[c] * rp[c]);
+      sg[c] = static_cast<scalar_t>(M > 0 ? s[c] / M : 0.0);
+      sgx[c] = static_cast<scalar_t>(M > 0 ? s[C + c] / M : 0.0);
+    }
+    gx = at::empty_like(x);
+    scalar_t* gxp = gx.data_ptr<scalar_t>();
+    at::parallel_for(0, L, 4096, [&](int64_t l0, int64_t l1) {
+      for (int64_t l = l0; l < l1; ++l) {
+        const scalar_t v = vol[l];
+        for (int64_t c = 0; c < C; ++c) {
+          const scalar_t xh = (xp[l * C + c] - mp[c]) * rp[c];
+          gxp[l * C + c] = k[c] * (gp[l * C + c] - v * (sg[c] + xh * sgx[c]));
+        }
+      }
+    });
+  });
+  return {gx, gw, gb};
+}
+
 }  // namespace octree

@@ -29,7 +29,8 @@ from thesislib.octree.fast.conv import conv3x3x3, conv3x3x3_backward, oc2col
 from thesislib.octree.fast.convert import (MODES, _mode, ten2oc, ten2oc_backward, to_dense,
                                            to_dense_backward)
 from thesislib.octree.fast.io import read_oc, write_oc
-from thesislib.octree.fast.pointwise import apply_pointwise, concat, concat_backward
+from thesislib.octree.fast.pointwise import (apply_pointwise, batch_norm, batch_norm_backward, concat,
+                                             concat_backward)
 from thesislib.octree.fast.pool import (POOL_MODES, grid_pool, grid_pool_backward, grid_unpool,
                                         grid_unpool_backward)
 from thesislib.octree.fast.structure import split_by_mask, split_surface
@@ -41,7 +42,7 @@ __all__ = [
     "to_dense", "to_dense_backward", "ten2oc", "ten2oc_backward",
     "conv3x3x3", "conv3x3x3_backward", "oc2col",
     "grid_pool", "grid_pool_backward", "grid_unpool", "grid_unpool_backward",
-    "apply_pointwise", "concat", "concat_backward",
+    "apply_pointwise", "concat", "concat_backward", "batch_norm", "batch_norm_backward",
     "read_oc", "write_oc",
     "split_by_mask", "split_surface",
 ]

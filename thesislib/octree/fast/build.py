@@ -12,7 +12,6 @@ from thesislib._validate import check_int
 from thesislib.octree import reference as _ref
 from thesislib.octree.fast._extension import _ext
 from thesislib.octree.fast.container import GridOctree, _check_cpu, _dense_input, _make, _prefix_leafs
-from thesislib.octree.fast.convert import ten2oc
 
 
 def from_dense(x, *, atol: float = 0.0) -> GridOctree:
@@ -148,11 +147,18 @@ def from_occupancy(occ) -> GridOctree:
     ValueError
         If sides are not multiples of 8.
 
+    Notes
+    -----
+    One pass in the extension: the structure of :func:`structure_from_finest_mask` (a cell of
+    depth 0, 1 or 2 is split iff one of its voxels is occupied) and the data, without the
+    (n_blocks, 512) int64 voxel table that function builds.
+
     Thesis: §4.4.1 (occupancy grids as input)
     """
-    occ = _mask_input(occ, "occ")
-    structure = structure_from_finest_mask(occ)
-    return ten2oc(occ[:, None].to(torch.float32).contiguous(), structure, "avg")
+    occ = _mask_input(occ, "occ").contiguous()
+    n, dd, hh, ww = occ.shape
+    trees, prefix, data = _ext.from_occupancy(occ)
+    return _make(trees, prefix, data, (int(n), dd // 8, hh // 8, ww // 8))
 
 
 def from_mesh(mesh, resolution: int) -> GridOctree:

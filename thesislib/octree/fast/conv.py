@@ -77,8 +77,8 @@ def conv3x3x3(o: GridOctree, weight: torch.Tensor, bias: torch.Tensor | None = N
     return _make(o.trees, o.prefix_leafs, out, o.grid)
 
 
-def conv3x3x3_backward(o: GridOctree, weight: torch.Tensor, grad_out: torch.Tensor
-                       ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+def conv3x3x3_backward(o: GridOctree, weight: torch.Tensor, grad_out: torch.Tensor, need_data: bool = True,
+                       need_weight: bool = True) -> tuple[torch.Tensor | None, torch.Tensor | None, torch.Tensor]:
     """Gradients of :func:`conv3x3x3` w.r.t. data, weight and bias.
 
     .. math:: \\frac{\\partial L}{\\partial W} = \\mathrm{col}^\\top G, \\qquad
@@ -104,11 +104,15 @@ def conv3x3x3_backward(o: GridOctree, weight: torch.Tensor, grad_out: torch.Tens
     weight : Tensor, shape (C_out, C_in, 3, 3, 3)
     grad_out : Tensor, shape (n_leaves, C_out)
         G.
+    need_data, need_weight : bool
+        Compute the data / weight gradient (else that entry is None and its pass is skipped).
 
     Returns
     -------
-    grad_data : Tensor (n_leaves, C_in)
-    grad_weight : Tensor (C_out, C_in, 3, 3, 3)
+    grad_data : Tensor (n_leaves, C_in) or None
+    grad_weight : Tensor (C_out, C_in, 3, 3, 3) or None
+        Accumulated tree by tree from the same 10³ patches as the forward pass (8 columns at a
+        time times 8 rows of G, in registers), so the column matrix is never written.
     grad_bias : Tensor (C_out,)
 
     Thesis: §4.3.1.2, Eq. (4.10), Fig. 4.8
@@ -116,7 +120,7 @@ def conv3x3x3_backward(o: GridOctree, weight: torch.Tensor, grad_out: torch.Tens
     _check_conv_args(o, weight, None)
     g = _dense_input(grad_out, "grad_out")
     gd, gw, gb = _ext.conv3x3x3_backward(o.trees, o.prefix_leafs, o.data.detach(), list(o.grid),
-                                         weight.detach().contiguous(), g)
+                                         weight.detach().contiguous(), g, bool(need_data), bool(need_weight))
     return gd, gw, gb
 
 
