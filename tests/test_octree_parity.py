@@ -30,6 +30,10 @@ FAST_ONLY = {
     "from_reference": "bridge from the numpy container to the torch one (zero-copy)",
     "oc2col": "the column matrix of the fast path's GEMM formulation of Eq. (4.10); the "
               "reference computes the same columns per cell inside conv3x3x3",
+    **{name: "the leaf-volume-weighted batch normalisation of nn.OctBatchNorm as one extension "
+             "call (speed); the reference has no normalisation layers, nn.OctBatchNorm is tested "
+             "against the composed torch ops and F.batch_norm on oc2ten(O)"
+       for name in ("batch_norm", "batch_norm_backward")},
 }
 REFERENCE_ONLY = {
     # per-tree index arithmetic of §4.3.1.1 on one bit string: the fast path does it inside

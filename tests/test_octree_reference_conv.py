@@ -110,6 +110,12 @@ def test_backward_matches_torch_autograd_of_dense_oracle(o, c_out, seed):
     np.testing.assert_allclose(gb, b.grad.numpy(), rtol=1e-9, atol=1e-9)
     np.testing.assert_allclose(gd, R.to_dense_backward(o, x.grad.numpy()), rtol=1e-9, atol=1e-9)
 
+    # the fast path's flags: an entry not asked for is None, the others are unchanged
+    gd2, gw2, gb2 = C.conv3x3x3_backward(o, weight, g, need_data=False)
+    assert gd2 is None and np.array_equal(gw2, gw) and np.array_equal(gb2, gb)
+    gd3, gw3, _ = C.conv3x3x3_backward(o, weight, g, need_weight=False)
+    assert gw3 is None and np.array_equal(gd3, gd)
+
 
 def test_backward_numeric_differences():
     o = random_grid_octree_np(np.random.default_rng(11), (2, 1, 1, 2), 2, (1.0, 0.5, 0.5))

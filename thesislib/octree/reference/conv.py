@@ -308,8 +308,8 @@ def _scatter_add(target: np.ndarray, idx: list[np.ndarray], values: list[np.ndar
         target[:, c] += np.bincount(flat, weights=rows[:, c], minlength=target.shape[0])
 
 
-def conv3x3x3_backward(o: GridOctree, weight: np.ndarray, grad_out: np.ndarray
-                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def conv3x3x3_backward(o: GridOctree, weight: np.ndarray, grad_out: np.ndarray, need_data: bool = True,
+                       need_weight: bool = True) -> tuple[np.ndarray | None, np.ndarray | None, np.ndarray]:
     """Gradients of :func:`conv3x3x3` with respect to input data, weight and bias.
 
     .. math:: \\frac{\\partial L}{\\partial W} = \\mathrm{col}^\\top G, \\qquad
@@ -336,11 +336,14 @@ def conv3x3x3_backward(o: GridOctree, weight: np.ndarray, grad_out: np.ndarray
     weight : ndarray, shape (C_out, C_in, 3, 3, 3)
     grad_out : ndarray, shape (n_leaves, C_out)
         g = ∂L/∂O^out.
+    need_data, need_weight : bool
+        Return the data / weight gradient (else that entry is None), as the fast path's flags;
+        the reference computes both either way.
 
     Returns
     -------
-    grad_data : ndarray, shape (n_leaves, C_in)
-    grad_weight : ndarray, shape (C_out, C_in, 3, 3, 3)
+    grad_data : ndarray, shape (n_leaves, C_in), or None
+    grad_weight : ndarray, shape (C_out, C_in, 3, 3, 3), or None
     grad_bias : ndarray, shape (C_out,)
 
     Raises
@@ -375,7 +378,8 @@ def conv3x3x3_backward(o: GridOctree, weight: np.ndarray, grad_out: np.ndarray
     _scatter_add(grad_ext, scatter_idx, scatter_val)
     grad_w = grad_w_mat.reshape(weight.shape[0], 3, 3, 3, weight.shape[1]).transpose(0, 4, 1, 2, 3)
     dtype = _out_dtype(o, weight)
-    return (grad_ext[:o.n_leaves].astype(dtype), grad_w.astype(dtype),
+    return (grad_ext[:o.n_leaves].astype(dtype) if need_data else None,
+            grad_w.astype(dtype) if need_weight else None,
             grad_out.sum(axis=0, dtype=np.float64).astype(dtype))
 
 
