@@ -646,19 +646,13 @@ std::vector<at::Tensor> from_occupancy(const at::Tensor& occ) {
 namespace {
 constexpr int64_t kBnBlock = 2048;  // leaves per partial sum
 
-// v_l = s_l^3 of every leaf (the cell volume of Eq. 4.10's averages)
+// v_l = s_l^3 of every leaf (the cell volume of Eq. 4.10's averages), from leaf_sizes
 template <typename T>
-std::vector<T> leaf_volumes(const at::Tensor& trees, const at::Tensor& prefix, const Grid& G, int64_t L) {
-  std::vector<T> vol(L);
-  const int32_t* t = tree_ptr(trees);
-  const int32_t* pre = prefix.data_ptr<int32_t>();
-  at::parallel_for(0, G.blocks(), 256, [&](int64_t b0, int64_t b1) {
-    for (int64_t i = b0; i < b1; ++i) {
-      T* vi = vol.data() + pre[i];
-      if (!isset(t + 4 * i, 0)) { vi[0] = T(512); continue; }
-      for_each_leaf(t + 4 * i, [&](int, int di, int, int, int, int s) { vi[di] = static_cast<T>(s * s * s); });
-    }
-  });
+std::vector<T> leaf_volumes(const at::Tensor& trees, const at::Tensor& prefix, std::vector<int64_t> grid) {
+  const auto sizes = leaf_sizes(trees, prefix, std::move(grid));
+  const int32_t* sp = sizes.data_ptr<int32_t>();
+  std::vector<T> vol(static_cast<size_t>(sizes.numel()));
+  for (size_t l = 0; l < vol.size(); ++l) vol[l] = static_cast<T>(sp[l] * sp[l] * sp[l]);
   return vol;
 }
 
@@ -691,14 +685,9 @@ std::vector<at::Tensor> batch_norm_forward(const at::Tensor& trees, const at::Te
   auto y = at::empty_like(x);
   auto mean = at::empty({C}, x.options()), var = at::empty({C}, x.options()), invstd = at::empty({C}, x.options());
   AT_DISPATCH_FLOATING_TYPES(x.scalar_type(), "batch_norm_forward", [&] {
-    const auto vol = leaf_volumes<scalar_t>(trees, prefix, G, L);
+    const auto vol = leaf_volumes<scalar_t>(trees, prefix, grid);
     const scalar_t* xp = x.data_ptr<scalar_t>();
-    double M = 0;
-    for (int64_t b = 0; b < L; b += kBnBlock) {  // exact: volumes are integers < 2^53
-      double s = 0;
-      for (int64_t l = b; l < std::min(L, b + kBnBlock); ++l) s += vol[l];
-      M += s;
-    }
+    const double M = 512.0 * G.blocks();  // sum_l v_l: the leaves tile every tree's 8^3 voxels
     const auto s1 = leaf_sums(L, C, 1, [&](int64_t l0, int64_t l1, double* o) {
       for (int64_t l = l0; l < l1; ++l) {
         const double v = vol[l];
@@ -772,13 +761,8 @@ std::vector<at::Tensor> batch_norm_backward(const at::Tensor& trees, const at::T
     scalar_t* gbp = gb.data_ptr<scalar_t>();
     for (int64_t c = 0; c < C; ++c) { gbp[c] = static_cast<scalar_t>(s[c]); gwp[c] = static_cast<scalar_t>(s[C + c]); }
     if (!need_x) return;
-    const auto vol = leaf_volumes<scalar_t>(trees, prefix, G, L);
-    double M = 0;
-    for (int64_t b = 0; b < L; b += kBnBlock) {
-      double sm = 0;
-      for (int64_t l = b; l < std::min(L, b + kBnBlock); ++l) sm += vol[l];
-      M += sm;
-    }
+    const auto vol = leaf_volumes<scalar_t>(trees, prefix, grid);
+    const double M = 512.0 * G.blocks();  // sum_l v_l: the leaves tile every tree's 8^3 voxels
     // dL/dx_l = gamma r (g_l - v_l / M (sum g + xhat_l sum g xhat))
     const scalar_t* w = weight.data_ptr<scalar_t>();
     std::vector<scalar_t> k(C), sg(C), sgx(C);
