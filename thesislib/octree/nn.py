@@ -28,6 +28,18 @@ def _structure(o: GridOctree, data: torch.Tensor) -> GridOctree:
     return GridOctree(o.trees, data.detach().contiguous(), o.prefix_leafs, o.grid)
 
 
+def _skeleton(o: GridOctree | None) -> GridOctree | None:
+    """``o``'s structure without its features (data of shape (n_leaves, 0)), to keep on ``ctx``.
+
+    A Function that stored the input octree itself on ``ctx`` would keep its leaf data alive for as
+    long as the graph lives (``ctx`` attributes, unlike saved tensors, are not freed when backward
+    has run the node), so every layer's input would stay allocated through the whole backward pass.
+    """
+    if o is None:
+        return None
+    return GridOctree(o.trees, torch.empty(o.n_leaves, 0, dtype=o.data.dtype), o.prefix_leafs, o.grid)
+
+
 def _check_octree(o, name: str = "input") -> GridOctree:
     if not isinstance(o, GridOctree):
         raise TypeError(f"{name}: needs a thesislib.octree.fast.GridOctree, got {type(o).__name__}")
@@ -50,7 +62,7 @@ class OctConv3dFunction(Function):
     def forward(ctx, data, weight, bias, structure):
         o = _structure(structure, data)
         ctx.save_for_backward(data, weight)
-        ctx.structure = structure
+        ctx.structure = _skeleton(structure)
         ctx.has_bias = bias is not None
         return fast.conv3x3x3(o, weight, bias).data
 
@@ -80,7 +92,7 @@ class GridPoolFunction(Function):
     def forward(ctx, data, structure, mode):
         out = fast.grid_pool(_structure(structure, data), mode)
         ctx.save_for_backward(data)
-        ctx.structure, ctx.mode = structure, mode
+        ctx.structure, ctx.mode = _skeleton(structure), mode
         ctx.mark_non_differentiable(out.trees, out.prefix_leafs)
         return out.data, out.trees, out.prefix_leafs
 
@@ -105,7 +117,7 @@ class GridUnpoolFunction(Function):
     @staticmethod
     def forward(ctx, data, structure, guide):
         out = fast.grid_unpool(_structure(structure, data), guide)
-        ctx.structure, ctx.guide = structure, guide
+        ctx.structure, ctx.guide = _skeleton(structure), _skeleton(guide)
         ctx.mark_non_differentiable(out.trees, out.prefix_leafs)
         return out.data, out.trees, out.prefix_leafs
 
@@ -128,7 +140,7 @@ class ToDenseFunction(Function):
 
     @staticmethod
     def forward(ctx, data, structure):
-        ctx.structure = structure
+        ctx.structure = _skeleton(structure)
         return fast.to_dense(_structure(structure, data))
 
     @staticmethod
@@ -151,7 +163,7 @@ class Ten2OcFunction(Function):
     @staticmethod
     def forward(ctx, x, structure, mode):
         ctx.save_for_backward(x)
-        ctx.structure, ctx.mode = structure, mode
+        ctx.structure, ctx.mode = _skeleton(structure), mode
         return fast.ten2oc(x.contiguous(), structure, mode).data
 
     @staticmethod
@@ -179,7 +191,7 @@ class OctBatchNormFunction(Function):
         o = _structure(structure, data)
         out, mean, var, invstd = fast.batch_norm(o, weight, bias, eps)
         ctx.save_for_backward(data, mean, invstd, weight)
-        ctx.structure = structure
+        ctx.structure = _skeleton(structure)
         ctx.mark_non_differentiable(mean, var)
         return out.data, mean, var
 
