@@ -480,6 +480,7 @@ TRAIN_DEFAULTS: dict = {
     "n_iter": 10,
     "variational": {"lam": 200.0, "eps": 0.01, "ratio": 100.0, "theta": 1.0},
     "sigma_c": 1.0,
+    "head_bias": 0.0,                 # > 0 lets the weight head train (see PDNet)
     "lr_net": 1e-4,
     "lr_head": 1e-3,
     "lr_var": 1e-2,
@@ -590,7 +591,7 @@ def build_pdnet(cfg: dict) -> "PDNet":
     p = SimpleNamespace(**{k: v.detach() for k, v in vars(p).items()})
     model = PDNet(net, n_iter=cfg["n_iter"], lam=float(p.lam), eps=layer.eps,
                   sigma=float(p.sigma), tau=float(p.tau), theta=float(v.get("theta", 1.0)),
-                  n=7, sigma_c=float(cfg["sigma_c"]))
+                  n=7, sigma_c=float(cfg["sigma_c"]), head_bias=cfg["head_bias"])
     model.scaling = net.scaling
     return model
 

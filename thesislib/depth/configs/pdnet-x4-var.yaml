@@ -3,9 +3,11 @@
 # Data, degradations (80 % benchmark noise, 10 % noise-free bicubic, 10 % nearest), loss (Huber
 # eps 0.0408 = 1.02 px) and validation maps: the Net's (base). Epoch 0 = the untrained PD-Net
 # = Net + NLHuber_7 post-processing (W = 1) with the Table 3.3 setting found at K = 10.
-# Reduced from the thesis to fit one shared CPU core (~8 s per step at load 12): K = 10 instead of
-# 30, batch 8 of 128^2 patches, 4 patches per map per epoch (15 steps per epoch), 4 epochs
-# (60 steps); validation on 256^2 crops of the 5 validation maps. Learning rates (the thesis
+# Reduced from the thesis to fit one CPU core: K = 10 instead of 30, batch 8 of 128^2 patches,
+# 4 patches per map per epoch (15 steps per epoch), 20 epochs (300 steps; the first runs, before
+# the fused layer: 4 epochs at ~8 s per step); validation on 256^2 crops of the 5 validation maps.
+# The weight head's bias starts at head_bias = 1e-3 (W = e^-0.001 = 0.999): a head started at
+# exactly 0 never trains (autograd's d|x|/dx = 0 at 0; the first runs' head stayed 0, W = 1). Learning rates (the thesis
 # gives none for the fine-tuning): network 1e-4, weight head 1e-3, log(lambda, sigma, tau, theta) 1e-2.
 base: thesislib/depth/configs/net-x4.yaml
 init: net-x4
@@ -13,11 +15,12 @@ strategy: var
 n_iter: 10
 variational: {lam: 300.0, eps: 0.01, ratio: 100.0, theta: 1.0}
 sigma_c: 1.0
+head_bias: 1.0e-3
 lr_net: 1.0e-4
 lr_head: 1.0e-3
 lr_var: 1.0e-2
 batch_size: 8
-epochs: 4
+epochs: 20
 patches_per_map: 4
 patch_size: 128
 val_size: 256
