@@ -87,6 +87,31 @@ def _unpool(x, guide):
     return F.interpolate(x, scale_factor=2, mode="nearest")
 
 
+def _cat_conv_relu(layer: "ConvReLU", a, b):
+    """``layer(cat(a, b))``; on octrees without the concatenation, as the sum of two convolutions.
+
+    .. math:: \\phi\\bigl(W \\star [a, b] + c\\bigr) = \\phi\\bigl(W_{:, :C_a} \\star a + W_{:, C_a:} \\star b + c\\bigr)
+
+    (a 3³ convolution, also the averaged one of Eq. 4.10, is linear in its input channels). The two
+    convolutions save their own inputs for backward: ``b`` (the skip) is already kept by its ReLU and
+    pooling, so the saved-for-backward set shrinks by the skip's copy in the concatenation (the largest
+    tensor of a decoder stage: 2 C_k channels on the finest leaves). Equal to the concatenated
+    convolution up to the order of the float sums over input channels; gradients per input channel
+    are the same sums.
+
+    Thesis: §4.3.1.2, Eq. (4.10) (linearity of the octree convolution); §4.4.4.1, Fig. 4.28 (skip concat)
+    """
+    if not isinstance(a, fast.GridOctree):
+        return layer(torch.cat([a, b], 1))
+    fast._require_same_structure(a, b, "decoder skip")
+    conv, ca = layer.conv, a.channels
+    w = conv.weight.to(a.data.dtype)
+    bias = None if conv.bias is None else conv.bias.to(a.data.dtype)
+    y = onn.OctConv3dFunction.apply(b.data, w[:, ca:], bias, b)
+    y = y + onn.OctConv3dFunction.apply(a.data, w[:, :ca], None, a)
+    return layer.relu(fast.GridOctree(b.trees, y, b.prefix_leafs, b.grid))
+
+
 class ConvReLU(nn.Sequential):
     """A 3³ convolution followed by a ReLU, dense or on grid-octrees.
 
@@ -158,7 +183,8 @@ class EncoderDecoder(nn.Module):
         u = self.bottleneck(self.pool(skips[-1]))
         for k in reversed(range(self.depth)):
             e = skips[k]
-            u = self.dec[k](_cat(_unpool(u, e), e))
+            first, second = self.dec[k]
+            u = second(_cat_conv_relu(first, _unpool(u, e), e))
         return u
 
 
