@@ -171,3 +171,16 @@ def test_decoder_saves_each_skip_once(monkeypatch):
     fat = saved_bytes(out2.final.dense)
     assert len(skips) == 2 * 2                         # two octree levels, two decoder stages each
     assert fat - lean == sum(skips)
+
+
+def test_dense_levels_concatenate_as_before(monkeypatch):
+    """The dense layers (level 0, the dense twins and the benchmark's dense U-net) keep concatenate-then-
+    convolve: the split form is for octrees only (a dense unpooled u held through the convolution would
+    raise the dense peak by 2w full volumes)."""
+    def forbidden(*_):
+        raise AssertionError("dense decoder used the split convolution")
+
+    monkeypatch.setattr(onf, "_cat_conv_relu", forbidden)
+    lev = onf.FusionLevel(1, 4, octree=False, depth=2)
+    f, r = lev(sphere_tsdf(16))
+    assert f.shape == (1, 4, 16, 16, 16) and r.shape == (1, 1, 16, 16, 16)

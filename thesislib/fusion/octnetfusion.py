@@ -183,8 +183,11 @@ class EncoderDecoder(nn.Module):
         u = self.bottleneck(self.pool(skips[-1]))
         for k in reversed(range(self.depth)):
             e = skips[k]
-            first, second = self.dec[k]
-            u = second(_cat_conv_relu(first, _unpool(u, e), e))
+            if self.octree:
+                first, second = self.dec[k]
+                u = second(_cat_conv_relu(first, _unpool(u, e), e))
+            else:       # concatenate first: the dense unpooled u must not outlive the cat (2w full volumes)
+                u = self.dec[k](_cat(_unpool(u, e), e))
         return u
 
 
