@@ -748,7 +748,34 @@ def structure_stats(o: fast.GridOctree) -> dict:
 # ----------------------------------------------------------------------------- shipped weights, evaluate_mesh hook
 #: Shipped networks: name -> registered weight file (``thesislib.data``, sha256 in data/MANIFEST.md);
 #: cards ``data/fusion/<name>.md``.
-PRETRAINED: dict[str, str] = {"octnetfusion-32": "fusion/octnetfusion-32.pt"}
+PRETRAINED: dict[str, str] = {"octnetfusion-32": "fusion/octnetfusion-32.pt",
+                              "octnetfusion-64": "fusion/octnetfusion-64.pt"}
+
+#: The finest training level of each shipped network (its name's suffix).
+_TRAINED_AT: dict[str, int] = {name: int(name.rsplit("-", 1)[1]) for name in PRETRAINED}
+
+
+def default_name(resolution: int) -> str:
+    """The shipped network :func:`fuse` uses at a resolution: the one trained at the largest finest
+    level not above it (the 32³ one below 32³).
+
+    .. math:: n(R) = \arg\max_{n \,:\, R_n \le R} R_n \quad (\text{else } \arg\min_n R_n)
+
+    Parameters
+    ----------
+    resolution : int
+        R of the finest level.
+
+    Returns
+    -------
+    str
+        A key of :data:`PRETRAINED` (``"octnetfusion-64"`` for R >= 64, ``"octnetfusion-32"`` below).
+
+    Thesis: §4.4.4.4 (a network per output resolution, stage-wise trained)
+    """
+    below = [n for n, r in _TRAINED_AT.items() if r <= resolution]
+    pool = below or list(_TRAINED_AT)
+    return (max if below else min)(pool, key=_TRAINED_AT.get)
 
 
 def pretrained(name: str = "octnetfusion-32") -> OctNetFusion:
@@ -807,7 +834,8 @@ def fuse_levels(depths, cameras, resolution: int, model: OctNetFusion | None = N
     resolution : int
         R of the finest level.
     model : OctNetFusion, optional
-        Default :func:`pretrained` ``("octnetfusion-32")``.
+        Default :func:`pretrained` ``(default_name(resolution))``: ``"octnetfusion-64"`` (trained on
+        32³ → 64³) for R >= 64, ``"octnetfusion-32"`` (16³ → 32³) below.
 
     Returns
     -------
@@ -825,11 +853,12 @@ def fuse_levels(depths, cameras, resolution: int, model: OctNetFusion | None = N
     from thesislib.fusion import grid as _grid
     from thesislib.fusion.train import _pyramid, normalize_encoding
 
-    if model is None:
-        if "default" not in _CACHE:
-            _CACHE["default"] = pretrained()
-        model = _CACHE["default"]
     r = _grid.check_resolution(resolution)
+    if model is None:
+        name = default_name(r)
+        if name not in _CACHE:
+            _CACHE[name] = pretrained(name)
+        model = _CACHE[name]
     n_lev = len(model.resolutions)
     levels = [r // 2 ** (n_lev - 1 - l) for l in range(n_lev)]
     if levels[0] * 2 ** (n_lev - 1) != r or levels[0] < 8 or levels[0] % 2 ** model.depth:
@@ -850,7 +879,7 @@ def fuse(depths, cameras, resolution: int, model: OctNetFusion | None = None) ->
     coarser levels by 2³ average pooling, as in training; the pyramid is the shipped one's
     shifted to end at :math:`R` (the network is fully convolutional and its TSDF is in units of
     the truncation, 4 voxels of each level, so the same weights apply to (R/2, R); the shipped
-    network was trained with R = 32). Returns the finest prediction, clipped to the truncation
+    networks were trained with R = 32 and R = 64, :func:`default_name`). Returns the finest prediction, clipped to the truncation
     range (:meth:`OctNetFusion.reconstruction`), in metres:
 
     .. math:: f = \\tau_R \\, \\mathrm{clip}\\bigl(R_{L-1}(X_0, \\dots, X_{L-1}), -1, 1\\bigr) \\in [-\\tau_R, \\tau_R]^{R^3}
@@ -863,7 +892,7 @@ def fuse(depths, cameras, resolution: int, model: OctNetFusion | None = None) ->
     resolution : int
         R; R / 2^(L-1) must be a valid coarsest level (multiple of 8 and of 2^depth).
     model : OctNetFusion, optional
-        Default :func:`pretrained` ``("octnetfusion-32")``.
+        Default :func:`pretrained` ``(default_name(resolution))``.
 
     Returns
     -------
