@@ -365,7 +365,9 @@ def test_park_bilinear_rounded_reproduces_thesis_table_3_7(park):
 def test_disparity_to_depth_triangulates(d, f, b, off):
     z = D.disparity_to_depth(d, f, b, off)
     ok = d + off > 0
-    np.testing.assert_allclose(z[ok] * (d[ok] + off), f * b, rtol=1e-12)
+    fine = d + off > 1e-9          # below, f b / (d + off) may overflow to inf or lose digits (subnormals)
+    np.testing.assert_allclose(z[fine] * (d[fine] + off), f * b, rtol=1e-12)
+    assert np.all(z[ok] > 0)
     assert np.all(np.isnan(z[~ok]))
 
 

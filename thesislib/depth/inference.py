@@ -27,6 +27,7 @@ __all__ = ["PRETRAINED", "super_resolve", "load_model", "pretrained", "input_map
 #: Shipped weights: name -> file under ``data/`` (registered in ``data/MANIFEST.md``).
 PRETRAINED: dict[str, str] = {
     "net-x4": "weights/net-x4.pt",
+    "net-x4-ft": "weights/net-x4-ft.pt",
     "net-x2": "weights/net-x2.pt",
     "net-x2-nf": "weights/net-x2-nf.pt",
     "net-x4-nf": "weights/net-x4-nf.pt",

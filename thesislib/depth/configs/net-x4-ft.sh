@@ -11,3 +11,4 @@ RUN=$HOME/.cache/thesislib/train/net-x4-ft
 python -m thesislib.depth.train --config $CFG
 python -m thesislib.depth.experiments export --run $RUN --name net-x4-ft
 python -m thesislib.depth.experiments evaluate --weights data/weights/net-x4-ft.pt --out data/results/net-x4-ft-eval.json
+python -c "from pathlib import Path; from thesislib.depth.experiments import write_card; write_card('data/weights/net-x4-ft.pt', 'data/results/net-x4-ft-eval.json', 'data/weights/net-x4-ft.md', command='bash thesislib/depth/configs/net-x4-ft.sh (see the script)', notes=Path('thesislib/depth/configs/net-x4-ft-card.txt').read_text())"
