@@ -45,7 +45,7 @@ def _moebius_right_8bit(f):
     return t, s.valid[r:r + f * h, c:c + f * w]
 
 
-@pytest.fixture(scope="module", params=[n for n in ("net-x2", "net-x4", "net-x2-nf", "net-x4-nf")
+@pytest.fixture(scope="module", params=[n for n in ("net-x2", "net-x4", "net-x2-nf", "net-x4-nf", "net-x4-ft", "pdnet-x4-ft")
                                         if n in PRETRAINED])
 def shipped(request):
     name = request.param
@@ -90,7 +90,7 @@ def test_beats_interpolation_on_an_unseen_scene(shipped):
     # noise-free bicubic input: net-x4 clearly better than bicubic; net-x2 (60 % noisy training,
     # Huber loss) only just (0.449 vs 0.451 px on this map): it is the Table 3.7 network
     _, _, base, mae = out["bicubic, noise-free"]
-    assert mae < {"net-x2": 1.0, "net-x4": 0.95}[name] * base["bicubic"], (name, mae, base)
+    assert mae < {"net-x2": 1.0}.get(name, 0.95) * base["bicubic"], (name, mae, base)
     _, _, base, mae = out["bicubic, noisy"]
     assert mae < 0.5 * base["bilinear"], (name, mae, base)
 

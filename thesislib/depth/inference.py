@@ -32,6 +32,7 @@ PRETRAINED: dict[str, str] = {
     "net-x2-nf": "weights/net-x2-nf.pt",
     "net-x4-nf": "weights/net-x4-nf.pt",
     "pdnet-x4": "weights/pdnet-x4.pt",
+    "pdnet-x4-ft": "weights/pdnet-x4-ft.pt",
     "guided-x4": "weights/guided-x4.pt",
     "pdnet-guided-x4": "weights/pdnet-guided-x4.pt",
 }
