@@ -4,15 +4,19 @@
 # (0-based 2): a dense 64^3 step costs ~10 s on one thread, so the 6-epoch protocol of 32^3 (~1.7 h for
 # the dense run alone) does not fit a session; both architectures get the same shorter budget.
 # Usage (repository root): sh tools/octnet_classification_runs_64.sh     (SEEDS="0" by default)
+# RES (default 64) and ARCHS (default "octnet dense") select other runs of the same protocol
+# (tools/octnet_classification_runs_128.sh: RES=128 ARCHS=octnet).
 set -e
 PY=${PY:-.venv/bin/python}
 OUT=${OUT:-data/results/octnet/equal-budget}
 CKPT=${CKPT:-$HOME/.cache/thesislib/octnet-runs/equal-budget}
 SEEDS=${SEEDS:-0}
-$PY -m thesislib.octree.modelnet build --res 64 --split train test
+RES=${RES:-64}
+ARCHS=${ARCHS:-octnet dense}
+$PY -m thesislib.octree.modelnet build --res $RES --split train test
 for s in $SEEDS; do
-  for a in octnet dense; do
-    $PY -m thesislib.octree.train --task classification --res 64 --arch "$a" --epochs 3 --lr-drop 2 \
+  for a in $ARCHS; do
+    $PY -m thesislib.octree.train --task classification --res "$RES" --arch "$a" --epochs 3 --lr-drop 2 \
         --seed "$s" --batch 8 --threads 1 --out "$OUT" --ckpt-dir "$CKPT" --no-progress
   done
 done
