@@ -756,8 +756,10 @@ _TRAINED_AT: dict[str, int] = {name: int(name.rsplit("-", 1)[1]) for name in PRE
 
 
 def default_name(resolution: int) -> str:
-    """The shipped network :func:`fuse` uses at a resolution: the one trained at the largest finest
-    level not above it (the 32³ one below 32³).
+    r"""The shipped network :func:`fuse` uses at a resolution R.
+
+    The one trained at the largest finest level not above R (below every trained level, the
+    smallest: ``octnetfusion-32``).
 
     .. math:: n(R) = \arg\max_{n \,:\, R_n \le R} R_n \quad (\text{else } \arg\min_n R_n)
 
