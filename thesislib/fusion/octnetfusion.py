@@ -87,8 +87,8 @@ def _unpool(x, guide):
     return F.interpolate(x, scale_factor=2, mode="nearest")
 
 
-def _cat_conv_relu(layer: "ConvReLU", a, b):
-    """``layer(cat(a, b))``; on octrees without the concatenation, as the sum of two convolutions.
+def _cat_conv_relu(layer: "ConvReLU", a: fast.GridOctree, b: fast.GridOctree) -> fast.GridOctree:
+    """``layer(cat(a, b))`` on octrees, without the concatenation: the sum of two convolutions.
 
     .. math:: \\phi\\bigl(W \\star [a, b] + c\\bigr) = \\phi\\bigl(W_{:, :C_a} \\star a + W_{:, C_a:} \\star b + c\\bigr)
 
@@ -97,12 +97,11 @@ def _cat_conv_relu(layer: "ConvReLU", a, b):
     pooling, so the saved-for-backward set shrinks by the skip's copy in the concatenation (the largest
     tensor of a decoder stage: 2 C_k channels on the finest leaves). Equal to the concatenated
     convolution up to the order of the float sums over input channels; gradients per input channel
-    are the same sums.
+    are the same sums. Dense levels concatenate first (:class:`EncoderDecoder`): there the two
+    convolutions would keep the dense unpooled features alive through both.
 
     Thesis: §4.3.1.2, Eq. (4.10) (linearity of the octree convolution); §4.4.4.1, Fig. 4.28 (skip concat)
     """
-    if not isinstance(a, fast.GridOctree):
-        return layer(torch.cat([a, b], 1))
     fast._require_same_structure(a, b, "decoder skip")
     conv, ca = layer.conv, a.channels
     w = conv.weight.to(a.data.dtype)

@@ -35,9 +35,7 @@ def _skeleton(o: GridOctree | None) -> GridOctree | None:
     long as the graph lives (``ctx`` attributes, unlike saved tensors, are not freed when backward
     has run the node), so every layer's input would stay allocated through the whole backward pass.
     """
-    if o is None:
-        return None
-    return GridOctree(o.trees, torch.empty(o.n_leaves, 0, dtype=o.data.dtype), o.prefix_leafs, o.grid)
+    return None if o is None else _structure(o, o.data.new_empty(o.n_leaves, 0))
 
 
 def _check_octree(o, name: str = "input") -> GridOctree:
