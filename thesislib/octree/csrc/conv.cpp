@@ -9,9 +9,9 @@
 // Every cell lies inside its shallow octree, so every shifted cell lies inside the tree's 8^3
 // voxels plus a one-voxel halo: the face / edge / corner slabs of the 26 neighbouring trees
 // (Fig. 4.8).  Both kernels therefore work tree by tree on a thread-local 10^3 patch of dense
-// values, gathered once per tree: the tree's own leaves fill its interior (tree_interior), and
-// each neighbour contributes its slab (tree_halo: one value if the neighbour is a single leaf,
-// else through the voxel -> leaf table).  From the patch
+// values, gathered once per tree (fill_patch): the tree's own leaves fill its interior and each
+// neighbour contributes its slab, every patch voxel one row copy through a base pointer and a
+// voxel -> leaf table per tree (a split tree's rows, or a single leaf's row for all its voxels).  From the patch
 //   * a size-1 leaf's column is just the 27 patch values around it, and the 8 siblings of a
 //     depth-2 cell are contracted with W together (contract8: 8 x C_out accumulators kept in
 //     vector registers, no column ever written to memory);
@@ -20,6 +20,8 @@
 //     unsplit_column); these rows are contracted 8 at a time.
 // The contraction has a generic 256-bit version and two AVX-512 ones, chosen per call from the
 // channel counts and the CPU (Kernel); the hot loops are compiled for x86-64, -v3 and -v4.
+// The generic contractions are also compiled for C_in in {1, 2, 4, ..., 64} (contract8_fixed,
+// accumulate8_fixed): every column value at a constant offset, the weights packed by vectors.
 // The weight gradient walks the same patches: 8 columns at a time are multiplied by 8 rows of
 // grad_out into a thread's [27][C][C_out] accumulator (accumulate8), no column written.
 // oc2col writes the same columns to memory (the oracle of the fused kernels:
@@ -74,13 +76,15 @@ struct View {
   Grid G;
   int64_t C;
   VoxelTable table;
+  std::vector<scalar_t> zero;  // a zero row of C channels (the padding outside the grid)
 };
 
 template <typename scalar_t>
 View<scalar_t> make_view(const at::Tensor& trees, const at::Tensor& prefix, const at::Tensor& data, const Grid& G) {
   const int32_t* t = trees.data_ptr<int32_t>();
   const int32_t* p = prefix.data_ptr<int32_t>();
-  return {t, p, data.data_ptr<scalar_t>(), G, data.size(1), build_voxel_table(t, p, G.blocks())};
+  return {t, p, data.data_ptr<scalar_t>(), G, data.size(1), build_voxel_table(t, p, G.blocks()),
+          std::vector<scalar_t>(std::max<int64_t>(data.size(1), 1), scalar_t(0))};
 }
 
 // ------------------------------------------------------------------------------- 256-bit vectors
@@ -138,67 +142,101 @@ template <typename T> inline void zero_c(T* v, int64_t C) {
 // ----------------------------------------------------------------------------- the tree patch
 constexpr int kP = 10;  // patch side: 8 voxels + 2 halo; local voxel (d, h, w) sits at (d+1, h+1, w+1)
 
-inline int pidx(int a, int b, int c) { return (a * kP + b) * kP + c; }
+constexpr int pidx(int a, int b, int c) { return (a * kP + b) * kP + c; }
 
-// padded range [p0, p1) of neighbour offset e in {-1, 0, 1} along one axis, and the neighbour's
-// local voxel index of p0
-inline void halo_range(int e, int& p0, int& p1, int& s0) {
-  if (e < 0) { p0 = 0; p1 = 1; s0 = 7; }
-  else if (e == 0) { p0 = 1; p1 = 9; s0 = 0; }
-  else { p0 = 9; p1 = 10; s0 = 0; }
+// Where every patch voxel comes from: patch voxel pos[i] is voxel local[i] (d*64 + h*8 + w) of the
+// tree at neighbour offset nb[i] (e = (ed+1)*9 + (eh+1)*3 + (ew+1), 13 = the tree itself); the
+// kHalo entries of the one-voxel shell come first, then the 512 of the interior, both in patch order.
+constexpr int kHalo = kP * kP * kP - 512;
+struct PatchMap {
+  int16_t pos[kP * kP * kP], local[kP * kP * kP];
+  uint8_t nb[kP * kP * kP];
+};
+
+inline const PatchMap& patch_map() {
+  static const PatchMap M = [] {
+    PatchMap m{};
+    // along one axis: padded index a -> neighbour offset (0, 1, 2 for -1, 0, +1) and local index
+    auto axis = [](int a, int& e, int& l) {
+      e = a == 0 ? 0 : (a == kP - 1 ? 2 : 1);
+      l = a == 0 ? 7 : (a == kP - 1 ? 0 : a - 1);
+    };
+    int n = 0;
+    for (int pass = 0; pass < 2; ++pass)
+      for (int a = 0; a < kP; ++a)
+        for (int b = 0; b < kP; ++b)
+          for (int c = 0; c < kP; ++c) {
+            int ea, la, eb, lb, ec, lc;
+            axis(a, ea, la);
+            axis(b, eb, lb);
+            axis(c, ec, lc);
+            const int e = (ea * 3 + eb) * 3 + ec;
+            if ((e == 13) != (pass == 1)) continue;
+            m.pos[n] = static_cast<int16_t>(pidx(a, b, c));
+            m.local[n] = static_cast<int16_t>((la * 8 + lb) * 8 + lc);
+            m.nb[n] = static_cast<uint8_t>(e);
+            ++n;
+          }
+    return m;
+  }();
+  return M;
 }
 
-// P[pidx(a, b, c) * C + ci] on the halo (a, b or c in {0, 9}): the zero-padded dense input on the
-// one-voxel shell around tree t, slab by slab from its 26 neighbours.
-template <typename T>
-void tree_halo(const View<T>& V, int64_t t, T* P) {
-  int64_t gn, gd, gh, gw;
-  V.G.split(t, gn, gd, gh, gw);
-  const int64_t C = V.C;
-  for (int e = 0; e < 27; ++e) {
-    const int ed = e / 9 - 1, eh = (e / 3) % 3 - 1, ew = e % 3 - 1;
-    if (ed == 0 && eh == 0 && ew == 0) continue;
-    int a0, a1, sa, b0, b1, sb, c0, c1, sc;
-    halo_range(ed, a0, a1, sa);
-    halo_range(eh, b0, b1, sb);
-    halo_range(ew, c0, c1, sc);
-    const int64_t nd = gd + ed, nh = gh + eh, nw = gw + ew;
-    const bool inside = nd >= 0 && nh >= 0 && nw >= 0 && nd < V.G.d && nh < V.G.h && nw < V.G.w;
-    const int64_t tn = inside ? V.G.idx(gn, nd, nh, nw) : -1;
-    const int32_t slot = inside ? V.table.slot[tn] : -1;
-    const int32_t* rows = slot >= 0 ? V.table.rows.data() + static_cast<int64_t>(slot) * 512 : nullptr;
-    const T* single = inside && slot < 0 ? V.data + static_cast<int64_t>(V.prefix[tn]) * C : nullptr;
-    if (!inside || single) {  // zero padding or a neighbour that is one leaf: a constant slab
-      for (int a = a0; a < a1; ++a)
-        for (int b = b0; b < b1; ++b)
-          for (int c = c0; c < c1; ++c) {
-            T* v = P + pidx(a, b, c) * C;
-            if (single) copy_c(single, v, C);
-            else zero_c(v, C);
-          }
-      continue;
-    }
-    for (int a = a0; a < a1; ++a)
-      for (int b = b0; b < b1; ++b) {
-        const int32_t* r = rows + ((sa + a - a0) * 8 + sb + b - b0) * 8 + sc - c0;
-        for (int c = c0; c < c1; ++c) copy_c(V.data + static_cast<int64_t>(r[c]) * C, P + pidx(a, b, c) * C, C);
-      }
+// One data row of C channels into the patch; CC = C when known at compile time (0: run time).
+template <typename T, int CC>
+__attribute__((always_inline)) inline void copy_row(const T* __restrict__ x, T* __restrict__ v, int64_t C) {
+  if constexpr (CC == 0) {
+    copy_c(x, v, C);
+  } else if constexpr (CC % kLanes<T> == 0) {
+#pragma GCC unroll 16
+    for (int c = 0; c < CC; c += kLanes<T>) vstore(v + c, vload(x + c));
+  } else {
+#pragma GCC unroll 16
+    for (int c = 0; c < CC; ++c) v[c] = x[c];
   }
 }
 
-// ... and on the interior: tree t's own leaves.
+// P[pidx(a, b, c) * C + ci]: the zero-padded dense input on tree t's 10^3 patch, i.e. its one-voxel
+// shell of face / edge / corner slabs of the 26 neighbours and, if interior, its own 8^3 voxels
+// (an unsplit tree's columns need only the shell: unsplit_column).  Each of the 27 trees is a base
+// row pointer and a voxel -> row table: its rows in the voxel table if it is split, else the
+// all-zero table with the base at its single leaf (or at a zero row outside the grid).
+template <typename T, int CC>
+void fill_patch_c(const View<T>& V, int64_t t, T* P, bool interior) {
+  static const int32_t kNone[512] = {};
+  const int64_t C = CC ? CC : V.C;
+  const PatchMap& M = patch_map();
+  int64_t gn, gd, gh, gw;
+  V.G.split(t, gn, gd, gh, gw);
+  const T* base[27];
+  const int32_t* rows[27];
+  for (int e = 0; e < 27; ++e) {
+    const int64_t nd = gd + e / 9 - 1, nh = gh + (e / 3) % 3 - 1, nw = gw + e % 3 - 1;
+    const bool inside = nd >= 0 && nh >= 0 && nw >= 0 && nd < V.G.d && nh < V.G.h && nw < V.G.w;
+    const int64_t tn = inside ? V.G.idx(gn, nd, nh, nw) : -1;
+    const int32_t slot = inside ? V.table.slot[tn] : -1;
+    rows[e] = slot >= 0 ? V.table.rows.data() + static_cast<int64_t>(slot) * 512 : kNone;
+    base[e] = slot >= 0 ? V.data : (inside ? V.data + static_cast<int64_t>(V.prefix[tn]) * C : V.zero.data());
+  }
+  const int n = interior ? kP * kP * kP : kHalo;
+  for (int i = 0; i < n; ++i) {
+    const int e = M.nb[i];
+    copy_row<T, CC>(base[e] + static_cast<int64_t>(rows[e][M.local[i]]) * C, P + M.pos[i] * C, C);
+  }
+}
+
 template <typename T>
-void tree_interior(const View<T>& V, int64_t t, T* P) {
-  const int64_t C = V.C;
-  const T* own = V.data + static_cast<int64_t>(V.prefix[t]) * C;
-  for_each_leaf(V.trees + 4 * t, [&](int, int di, int d, int h, int w, int s) {
-    const T* x = own + static_cast<int64_t>(di) * C;
-    for (int dd = 0; dd < s; ++dd)
-      for (int hh = 0; hh < s; ++hh) {
-        T* row = P + pidx(d + dd + 1, h + hh + 1, w + 1) * C;
-        for (int ww = 0; ww < s; ++ww) copy_c(x, row + ww * C, C);
-      }
-  });
+void fill_patch(const View<T>& V, int64_t t, T* P, bool interior) {
+  switch (V.C) {
+    case 1: return fill_patch_c<T, 1>(V, t, P, interior);
+    case 2: return fill_patch_c<T, 2>(V, t, P, interior);
+    case 4: return fill_patch_c<T, 4>(V, t, P, interior);
+    case 8: return fill_patch_c<T, 8>(V, t, P, interior);
+    case 16: return fill_patch_c<T, 16>(V, t, P, interior);
+    case 32: return fill_patch_c<T, 32>(V, t, P, interior);
+    case 64: return fill_patch_c<T, 64>(V, t, P, interior);
+    default: return fill_patch_c<T, 0>(V, t, P, interior);
+  }
 }
 
 // o[i] = sum_{j < s} x(i + j) for the windows i = 0, 1, 2 (running sums: each later window adds
@@ -323,6 +361,7 @@ template <typename T>
 struct Weights {
   const T* W;     // [27][C][Co]
   const T* W2;    // [27][C/2][Co][2] (kPairs only)
+  const T* Wp;    // [Co/lanes][27][C][lanes] (kGeneric with packable(C, Co), else null)
   const T* bias;  // [Co]
   int64_t C, Co;
   Kernel kernel;
@@ -474,20 +513,109 @@ inline void accumulate8(const T* const* xs, const int64_t* koff, int64_t C, int6
 // depth-2 cell read straight from the patch; x0 is the first row.
 enum class Rows { kStrided, kSiblings };
 
-inline int64_t row_off(Rows R, int m, int64_t C) {
+constexpr int64_t row_off(Rows R, int m, int64_t C) {
   if (R == Rows::kStrided) return static_cast<int64_t>(m) * 27 * C;
   return static_cast<int64_t>((((m >> 2) & 1) * kP + ((m >> 1) & 1)) * kP + (m & 1)) * C;
 }
 
+// Offset of kernel offset k in a row of layout R: k C in a column row, the neighbour's place in the patch.
+constexpr int64_t k_off(Rows R, int k, int64_t C) {
+  if (R == Rows::kStrided) return static_cast<int64_t>(k) * C;
+  return static_cast<int64_t>(pidx(k / 9, (k / 3) % 3, k % 3)) * C;
+}
+
+// --------------------------------------------- contractions with the input channels fixed
+// For the channel counts of the usual networks (CC = C in {1, 2, 4, 8, 16, 32, 64}) the generic
+// contractions are compiled with C known, so that every column value is read at a constant offset
+// from one pointer (the row and kernel offsets of layout R are compile-time constants) and the
+// channel loop is unrolled; the weights (the weight gradient) are packed by vectors of output
+// channels, [C_out / lanes][27][C][lanes], so they are read (written) sequentially too.  Same
+// arithmetic in the same order as contract8_vec / accumulate8.
+constexpr bool fixed_channels(int64_t C) { return C == 1 || C == 2 || C == 4 || C == 8 || C == 16 || C == 32 || C == 64; }
+
+template <typename T>
+inline bool packable(int64_t C, int64_t Co) { return fixed_channels(C) && Co > 0 && Co % kLanes<T> == 0; }
+
+// outs[m][co] = bias[co] + sum_k sum_ci x0[row_off(m) + k_off(k) + ci] * W[k][ci][co], Wp packed.
+template <typename T, int CC, Rows R>
+inline void contract8_fixed(const T* x0, const T* Wp, const T* bias, int64_t Co, T* const* outs) {
+  using V = vec_t<T>;
+  constexpr int Ln = kLanes<T>;
+  for (int64_t co0 = 0; co0 < Co; co0 += Ln) {
+    V acc[8];
+    const V b = vload(bias + co0);
+#pragma GCC unroll 8
+    for (int m = 0; m < 8; ++m) acc[m] = b;
+    const T* wk = Wp + co0 * 27 * CC;
+    for (int k = 0; k < 27; ++k, wk += CC * Ln) {
+      const T* xk = x0 + k_off(R, k, CC);
+#pragma GCC unroll 64
+      for (int ci = 0; ci < CC; ++ci) {
+        const V wv = vload(wk + ci * Ln);
+#pragma GCC unroll 8
+        for (int m = 0; m < 8; ++m) acc[m] += xk[row_off(R, m, CC) + ci] * wv;
+      }
+    }
+#pragma GCC unroll 8
+    for (int m = 0; m < 8; ++m) vstore(outs[m] + co0, acc[m]);
+  }
+}
+
+// Ap[co / lanes][k][ci][co % lanes] += sum_{m < 8} x0[row_off(m) + k_off(k) + ci] * gs[m][co].
+template <typename T, int CC, Rows R>
+inline void accumulate8_fixed(const T* x0, int64_t Co, const T* const* gs, T* Ap) {
+  using V = vec_t<T>;
+  constexpr int Ln = kLanes<T>;
+  for (int64_t co0 = 0; co0 < Co; co0 += Ln) {
+    V g[8];
+#pragma GCC unroll 8
+    for (int m = 0; m < 8; ++m) g[m] = vload(gs[m] + co0);
+    T* ak = Ap + co0 * 27 * CC;
+    for (int k = 0; k < 27; ++k, ak += CC * Ln) {
+      const T* xk = x0 + k_off(R, k, CC);
+#pragma GCC unroll 64
+      for (int ci = 0; ci < CC; ++ci) {
+        V a0 = vload(ak + ci * Ln), a1 = xk[row_off(R, 1, CC) + ci] * g[1];
+        a0 += xk[row_off(R, 0, CC) + ci] * g[0];
+#pragma GCC unroll 3
+        for (int m = 2; m < 8; m += 2) {
+          a0 += xk[row_off(R, m, CC) + ci] * g[m];
+          a1 += xk[row_off(R, m + 1, CC) + ci] * g[m + 1];
+        }
+        vstore(ak + ci * Ln, a0 + a1);
+      }
+    }
+  }
+}
+
+// Runs f.template operator()<CC>() with CC = C for the fixed channel counts (fixed_channels).
+template <typename F>
+inline void with_fixed_channels(int64_t C, F&& f) {
+  switch (C) {
+    case 1: return f.template operator()<1>();
+    case 2: return f.template operator()<2>();
+    case 4: return f.template operator()<4>();
+    case 8: return f.template operator()<8>();
+    case 16: return f.template operator()<16>();
+    case 32: return f.template operator()<32>();
+    default: return f.template operator()<64>();
+  }
+}
+
 template <typename T, Rows R>
 inline void contract_rows(const T* x0, const int64_t* koff, const Weights<T>& K, T* const* outs) {
+  if (K.Wp && K.kernel == kGeneric)
+    return with_fixed_channels(K.C, [&]<int CC>() { contract8_fixed<T, CC, R>(x0, K.Wp, K.bias, K.Co, outs); });
   const T* xs[8];
   for (int m = 0; m < 8; ++m) xs[m] = x0 + row_off(R, m, K.C);
   contract8(xs, koff, K, outs);
 }
 
+// A: [27][C][C_out], or packed [C_out / lanes][27][C][lanes] (packable(C, C_out)).
 template <typename T, Rows R>
 inline void accumulate_rows(const T* x0, const int64_t* koff, int64_t C, int64_t Co, const T* const* gs, T* A) {
+  if (packable<T>(C, Co))
+    return with_fixed_channels(C, [&]<int CC>() { accumulate8_fixed<T, CC, R>(x0, Co, gs, A); });
   const T* xs[8];
   for (int m = 0; m < 8; ++m) xs[m] = x0 + row_off(R, m, C);
   accumulate8(xs, koff, C, Co, gs, A);
@@ -515,13 +643,13 @@ template <typename T, typename Cell, typename Group>
 inline void walk_tree(const View<T>& V, int64_t t, T* P, Cell&& cell, Group&& group) {
   const int64_t C = V.C;
   const int32_t* tr = V.trees + 4 * t;
-  tree_halo(V, t, P);
-  if (!isset(tr, 0)) {
+  const bool split = isset(tr, 0);
+  fill_patch(V, t, P, split);
+  if (!split) {
     const T* x = V.data + static_cast<int64_t>(V.prefix[t]) * C;
     cell(0, [&](T* row) { unsplit_column(P, x, C, row); });
     return;
   }
-  tree_interior(V, t, P);
   for_each_leaf(tr, [&](int, int di, int d, int h, int w, int s) {
     if (s > 1) cell(di, [&](T* row) { cell_column(P, d, h, w, s, C, row); });
   });
@@ -765,8 +893,11 @@ at::Tensor conv3x3x3(const at::Tensor& trees, const at::Tensor& prefix, const at
     const Kernel kernel = choose_kernel<scalar_t>(C, Co);
     at::Tensor w2;  // [27][C/2][C_out][2]
     if (kernel == kPairs) w2 = w.view({27, C / 2, 2, Co}).permute({0, 1, 3, 2}).contiguous();
+    at::Tensor wp;  // [C_out/lanes][27][C][lanes]
+    if (kernel == kGeneric && packable<scalar_t>(C, Co))
+      wp = w.view({27 * C, Co / kLanes<scalar_t>, kLanes<scalar_t>}).permute({1, 0, 2}).contiguous();
     const Weights<scalar_t> Wt{w.data_ptr<scalar_t>(), kernel == kPairs ? w2.data_ptr<scalar_t>() : nullptr,
-                               bias.data_ptr<scalar_t>(), C, Co, kernel};
+                               wp.defined() ? wp.data_ptr<scalar_t>() : nullptr, bias.data_ptr<scalar_t>(), C, Co, kernel};
     const View<scalar_t> V = make_view<scalar_t>(trees, prefix, data, G);
     const auto bounds = balanced_bounds(V.prefix, G.blocks(), L, 4 * at::get_num_threads());
     at::parallel_for(0, static_cast<int64_t>(bounds.size()) - 1, 1, [&](int64_t p0, int64_t p1) {
@@ -816,7 +947,7 @@ std::vector<at::Tensor> conv3x3x3_backward(const at::Tensor& trees, const at::Te
       std::vector<at::Tensor> partial(std::max<int64_t>(n_pieces, 0));
       const scalar_t* g = grad_out.data_ptr<scalar_t>();
       at::parallel_for(0, n_pieces, 1, [&](int64_t p0, int64_t p1) {
-        at::Tensor acc = at::zeros({27 * C, Co}, data.options());
+        at::Tensor acc = at::zeros({27 * C, Co}, data.options());  // packed if packable(C, Co): see accumulate_rows
         std::vector<scalar_t> zero(std::max<int64_t>(Co, 1), scalar_t(0));
         Scratch<scalar_t> S(C, Co);
         for (int64_t p = p0; p < p1; ++p)
@@ -824,6 +955,8 @@ std::vector<at::Tensor> conv3x3x3_backward(const at::Tensor& trees, const at::Te
         partial[p0] = acc;
       });
       for (auto& p : partial) if (p.defined()) gw.add_(p);
+      if (packable<scalar_t>(C, Co))  // [C_out/lanes][27 C][lanes] -> [27 C][C_out]
+        gw = gw.view({Co / kLanes<scalar_t>, 27 * C, kLanes<scalar_t>}).permute({1, 0, 2}).reshape({27 * C, Co});
     });
     gw = gw.view({3, 3, 3, C, Co}).permute({4, 3, 0, 1, 2}).contiguous();
   }
