@@ -966,10 +966,11 @@ def write_pdnet_card(weights, table_json, out_md, *, command: str, notes: str = 
                                    "untrained Net + PD"), "",
              "## Metrics (RMSE, MAE in disparity px; OL>x in %)", "",
              "| model | set | RMSE | MAE | OL>1 | OL>5 | OL>10 |", "|---|---|---|---|---|---|---|"]
+    f = w["spec"]["factor"]
     for lab, row in tab["rows"].items():
-        lines.append(f"| {lab} | validation (renders, x4, benchmark noise) | {fmt(row['val'])} |")
-        lines.append(f"| {lab} | noisy Middlebury x4 (Table 3.7) | {fmt(row['noisy']['mean'])} |")
-        lines.append(f"| {lab} | noise-free Middlebury x4 (Table 3.6) | "
+        lines.append(f"| {lab} | validation (renders, x{f}, benchmark noise) | {fmt(row['val'])} |")
+        lines.append(f"| {lab} | noisy Middlebury x{f} (Table 3.7) | {fmt(row['noisy']['mean'])} |")
+        lines.append(f"| {lab} | noise-free Middlebury x{f} (Table 3.6) | "
                      f"{fmt(row['noise_free']['mean'])} |")
     lines += ["", f"Shipped: {labels[cfg['strategy']]}. Final variational parameters: "
               + ", ".join(f"{k} {v:.4g}" for k, v in tab["rows"][labels[cfg["strategy"]]]
