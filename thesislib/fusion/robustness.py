@@ -104,7 +104,7 @@ def unseen_root() -> Path:
     return _ds.default_root().parent / "fusion-unseen"
 
 
-def weights_info(resolutions: Sequence[int], weights=None) -> dict:
+def weights_info(resolutions: Sequence[int], weights=None, trained_inputs: dict | None = None) -> dict:
     """The shipped network and its weight file's sha256 per resolution (what :func:`fuse` loads).
 
     .. math:: R \\mapsto (n(R), \\operatorname{sha256}(\\theta_{n(R)}))
@@ -116,6 +116,9 @@ def weights_info(resolutions: Sequence[int], weights=None) -> dict:
         A weights file of :func:`thesislib.fusion.train.save_weights` used at every R instead of the
         shipped ones (its training views and noise are then read from its ``train`` record's
         ``inputs``, if there).
+    trained_inputs : dict, optional
+        The training views, noise and classes of ``weights`` (from its card; default: those of the
+        shipped networks, ``{"n_views": 4, "sigma": 0.02, "classes": TRAINED_CLASSES}``).
 
     Returns
     -------
@@ -127,6 +130,7 @@ def weights_info(resolutions: Sequence[int], weights=None) -> dict:
     """
     from thesislib import data as _data
 
+    card = trained_inputs or {"n_views": 4, "sigma": 0.02, "classes": list(TRAINED_CLASSES)}
     out = {}
     for r in resolutions:
         name = _onf.default_name(int(r)) if weights is None else Path(weights).stem
@@ -135,7 +139,7 @@ def weights_info(resolutions: Sequence[int], weights=None) -> dict:
         tc = ck["train"]
         out[str(int(r))] = {"name": name, "sha256": _data.sha256_file(p),
                             "trained": {k: tc.get(k) for k in ("levels", "encoding", "epochs", "seed")},
-                            "trained_inputs_per_card": {"n_views": 4, "sigma": 0.02, "classes": list(TRAINED_CLASSES)}}
+                            "trained_inputs_per_card": dict(card)}
     return out
 
 
@@ -273,7 +277,8 @@ def _baselines(path) -> tuple[dict, dict, int, list[int]]:
 
 def run_views_noise(baselines="data/results/fusion/baselines.json",
                     out="data/results/fusion/octnetfusion-views-noise.json", root=None, log=print, *,
-                    weights=None, resolutions: Sequence[int] | None = None) -> dict:
+                    weights=None, resolutions: Sequence[int] | None = None,
+                    trained_inputs: dict | None = None) -> dict:
     """OctNetFusion, VolFus and TV-L1 on the shapes and inputs of ``baselines.json``, every (N, sigma).
 
     .. math:: \\overline{\\mathrm{MAE}}_{R, m, (N, \\sigma)} = \\frac{1}{|T|} \\sum_{s \\in T}
@@ -293,6 +298,8 @@ def run_views_noise(baselines="data/results/fusion/baselines.json",
         networks.
     resolutions : sequence of int, optional
         A subset of the baselines' resolutions (default all).
+    trained_inputs : dict, optional
+        Training views / noise / classes of ``weights`` (:func:`weights_info`).
 
     Returns
     -------
@@ -326,7 +333,11 @@ def run_views_noise(baselines="data/results/fusion/baselines.json",
     names = list(bl["per_shape"])
     tv_names = sorted(n for n, rec in bl["per_shape"].items() if any("|tvl1|" in k for k in rec["metrics"]))
     out = Path(out)
-    want = {"weights": weights_info(res, weights), "baselines_sha256": _data.sha256_file(baselines)}
+    want = {"weights": weights_info(res, weights, trained_inputs), "baselines_sha256": _data.sha256_file(baselines)}
+    note = NOTE if weights is None else (
+        f"Weights {Path(weights).name} trained at N = {want['weights'][str(res[0])]['trained_inputs_per_card']['n_views']} "
+        f"views, sigma = {want['weights'][str(res[0])]['trained_inputs_per_card']['sigma']} (its card) on ModelNet10 "
+        f"{' + '.join(want['weights'][str(res[0])]['trained_inputs_per_card']['classes'])}, evaluated at every setting.")
     state = _load_state(out, want)
     state.setdefault("per_shape", {})
     for name in names:
@@ -357,7 +368,7 @@ def run_views_noise(baselines="data/results/fusion/baselines.json",
             "max_abs_diff": max(v["baseline_diff"] for v in state["per_shape"].values()),
             "what": "largest |difference| of VolFus / TV-L1 MAE, RMSE (mm) and Jaccard recomputed here against "
                     "baselines.json, over shapes, resolutions and settings"}
-        state["settings"] = {**want, "note": NOTE, "baselines": str(baselines), "shapes": names,
+        state["settings"] = {**want, "note": note, "baselines": str(baselines), "shapes": names,
                              "tvl1_shapes": tv_names, "resolutions": res, "lambda": {str(r): lam[r] for r in res},
                              "n_iter": n_iter, "settings": [[n, s_] for n, s_ in _bl.settings()],
                              "classes": sorted({bl["per_shape"][n]["cls"] for n in names}),
@@ -566,6 +577,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     vn.add_argument("--out", default="data/results/fusion/octnetfusion-views-noise.json")
     vn.add_argument("--weights", default=None, help="a weights file instead of the shipped networks")
     vn.add_argument("--res", type=int, nargs="+", default=None, help="a subset of the baselines' resolutions")
+    vn.add_argument("--trained-views", type=int, default=4, help="training views of --weights (its card)")
+    vn.add_argument("--trained-sigma", type=float, default=0.02, help="training noise of --weights (its card)")
     ca = sub.add_parser("categories", help="Table 4.8: seen (chair, desk) vs unseen ModelNet10 classes")
     ca.add_argument("--out", default="data/results/fusion/octnetfusion-categories.json")
     ca.add_argument("--classes", nargs="+", default=list(UNSEEN_TABLE_CLASSES))
@@ -593,7 +606,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"wrote {n} files under {Path(a.dst) / 'fusion'}", flush=True)
         return 0
     if a.cmd == "views-noise":
-        st = run_views_noise(a.baselines, a.out, a.root, log, weights=a.weights, resolutions=a.res)
+        trained = None if a.weights is None else {"n_views": a.trained_views, "sigma": a.trained_sigma,
+                                                  "classes": list(TRAINED_CLASSES)}
+        st = run_views_noise(a.baselines, a.out, a.root, log, weights=a.weights, resolutions=a.res,
+                             trained_inputs=trained)
         print(json.dumps({r: {m: {k: round(v[0], 2) for k, v in s.items()} for m, s in ms.items()}
                           for r, ms in st["summary"].items()}))
     else:
