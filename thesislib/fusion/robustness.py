@@ -31,6 +31,11 @@ CLI::
         [--out data/results/fusion/octnetfusion-views-noise.json]
     python -m thesislib.fusion.robustness categories [--classes bed monitor sofa table] [--n-test 5]
         [--out data/results/fusion/octnetfusion-categories.json]
+    python -m thesislib.fusion.robustness derive --views 2 --dst <cache>/fusion-n2   # inputs of another setting
+    python -m thesislib.fusion.robustness views-noise --weights W.pt --res 32 --trained-views 2 --out OUT.json
+
+(``tools/octnetfusion_tables.sh`` runs the first two, ``tools/octnetfusion_n2.sh`` trains and evaluates
+``octnetfusion-32-n2`` on 2 views with the last two.)
 
 Thesis: §4.4.4.4, Tables 4.4, 4.6 and 4.8
 """
