@@ -22,9 +22,10 @@ Files are written atomically; a run skips the shapes whose file exists (resumabl
 depends only on ``(seed, shape)`` (reproducible). The cache lives outside git:
 ``$THESISLIB_CACHE/fusion`` or ``~/.cache/thesislib/fusion``.
 
-Categories (Table 4.8): :data:`UNSEEN_CLASSES` are held out of training for the "unseen" rows;
-the thesis held out airplane and desk of its ModelNet40 selection, we hold out desk and monitor
-of ModelNet10 (desk as the thesis; monitor, thin and planar, for the airplane).
+Categories (Table 4.8): the shipped networks are trained on :data:`SEEN_CLASSES` (chair, desk) only;
+the "unseen" rows use test shapes of :data:`UNSEEN_CLASSES`, four other ModelNet10 classes
+(:mod:`thesislib.fusion.robustness`). The thesis trains on all categories but two held out of its
+ModelNet40 selection (airplane, desk); here the training set is the smaller one (CPU budget).
 
 CLI::
 
@@ -59,11 +60,11 @@ CODE_VERSION = "fusion-v1"
 #: Input views rendered per shape (the largest N of Table 4.4).
 MAX_VIEWS = 6
 
-#: ModelNet10 classes held out for the "unseen" rows of Table 4.8.
-UNSEEN_CLASSES = ("desk", "monitor")
+#: ModelNet10 classes the shipped OctNetFusion networks are trained on ("seen" in Table 4.8).
+SEEN_CLASSES = ("chair", "desk")
 
-#: The other eight classes ("seen").
-SEEN_CLASSES = ("bathtub", "bed", "chair", "dresser", "night_stand", "sofa", "table", "toilet")
+#: ModelNet10 classes of the "unseen" rows of Table 4.8 (none of them in training).
+UNSEEN_CLASSES = ("bed", "monitor", "sofa", "table")
 
 
 def default_root() -> Path:

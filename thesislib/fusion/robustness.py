@@ -66,10 +66,10 @@ __all__ = ["METHODS", "TRAINED_CLASSES", "UNSEEN_TABLE_CLASSES", "THESIS", "unse
 METHODS = ("volfus", "tvl1", "octnetfusion")
 
 #: ModelNet10 classes the shipped networks were trained on (cards ``data/fusion/octnetfusion-*.md``).
-TRAINED_CLASSES = ("chair", "desk")
+TRAINED_CLASSES = _ds.SEEN_CLASSES
 
 #: Default "unseen" classes of Table 4.8: none of them in :data:`TRAINED_CLASSES`.
-UNSEEN_TABLE_CLASSES = ("bed", "monitor", "sofa", "table")
+UNSEEN_TABLE_CLASSES = _ds.UNSEEN_CLASSES
 
 #: The thesis's numbers that the OCR text keeps (64^3; MAE / RMSE mm, Jaccard). Table 4.4's
 #: OctNetFusion columns and Table 4.6 are missing from the OCR; Table 4.8 keeps three of its four
