@@ -196,46 +196,58 @@ __attribute__((always_inline)) inline void copy_row(const T* __restrict__ x, T* 
   }
 }
 
-// P[pidx(a, b, c) * C + ci]: the zero-padded dense input on tree t's 10^3 patch, i.e. its one-voxel
-// shell of face / edge / corner slabs of the 26 neighbours and, if interior, its own 8^3 voxels
-// (an unsplit tree's columns need only the shell: unsplit_column).  Each of the 27 trees is a base
-// row pointer and a voxel -> row table: its rows in the voxel table if it is split, else the
-// all-zero table with the base at its single leaf (or at a zero row outside the grid).
-template <typename T, int CC>
-void fill_patch_c(const View<T>& V, int64_t t, T* P, bool interior) {
-  static const int32_t kNone[512] = {};
-  const int64_t C = CC ? CC : V.C;
-  const PatchMap& M = patch_map();
-  int64_t gn, gd, gh, gw;
-  V.G.split(t, gn, gd, gh, gw);
+// The 27 trees around tree t (e = (ed+1)*9 + (eh+1)*3 + (ew+1), 13 = t itself), each as a base row
+// pointer and a voxel -> row table: its rows in the voxel table if it is split, else the all-zero
+// table with the base at its single leaf (or at a zero row outside the grid).
+template <typename T>
+struct Neighbours {
   const T* base[27];
   const int32_t* rows[27];
+  bool any_split;  // some neighbour other than t itself is split
+};
+
+template <typename T>
+void find_neighbours(const View<T>& V, int64_t t, Neighbours<T>& N) {
+  static const int32_t kNone[512] = {};
+  int64_t gn, gd, gh, gw;
+  V.G.split(t, gn, gd, gh, gw);
+  N.any_split = false;
   for (int e = 0; e < 27; ++e) {
     const int64_t nd = gd + e / 9 - 1, nh = gh + (e / 3) % 3 - 1, nw = gw + e % 3 - 1;
     const bool inside = nd >= 0 && nh >= 0 && nw >= 0 && nd < V.G.d && nh < V.G.h && nw < V.G.w;
     const int64_t tn = inside ? V.G.idx(gn, nd, nh, nw) : -1;
     const int32_t slot = inside ? V.table.slot[tn] : -1;
-    rows[e] = slot >= 0 ? V.table.rows.data() + static_cast<int64_t>(slot) * 512 : kNone;
-    base[e] = slot >= 0 ? V.data : (inside ? V.data + static_cast<int64_t>(V.prefix[tn]) * C : V.zero.data());
+    N.rows[e] = slot >= 0 ? V.table.rows.data() + static_cast<int64_t>(slot) * 512 : kNone;
+    N.base[e] = slot >= 0 ? V.data : (inside ? V.data + static_cast<int64_t>(V.prefix[tn]) * V.C : V.zero.data());
+    N.any_split |= slot >= 0 && e != 13;
   }
+}
+
+// P[pidx(a, b, c) * C + ci]: the zero-padded dense input on tree t's 10^3 patch, i.e. its one-voxel
+// shell of face / edge / corner slabs of the 26 neighbours and, if interior, its own 8^3 voxels
+// (an unsplit tree's columns need only the shell: unsplit_column); one row copy per voxel.
+template <typename T, int CC>
+void fill_patch_c(const View<T>& V, const Neighbours<T>& N, T* P, bool interior) {
+  const int64_t C = CC ? CC : V.C;
+  const PatchMap& M = patch_map();
   const int n = interior ? kP * kP * kP : kHalo;
   for (int i = 0; i < n; ++i) {
     const int e = M.nb[i];
-    copy_row<T, CC>(base[e] + static_cast<int64_t>(rows[e][M.local[i]]) * C, P + M.pos[i] * C, C);
+    copy_row<T, CC>(N.base[e] + static_cast<int64_t>(N.rows[e][M.local[i]]) * C, P + M.pos[i] * C, C);
   }
 }
 
 template <typename T>
-void fill_patch(const View<T>& V, int64_t t, T* P, bool interior) {
+void fill_patch(const View<T>& V, const Neighbours<T>& N, T* P, bool interior) {
   switch (V.C) {
-    case 1: return fill_patch_c<T, 1>(V, t, P, interior);
-    case 2: return fill_patch_c<T, 2>(V, t, P, interior);
-    case 4: return fill_patch_c<T, 4>(V, t, P, interior);
-    case 8: return fill_patch_c<T, 8>(V, t, P, interior);
-    case 16: return fill_patch_c<T, 16>(V, t, P, interior);
-    case 32: return fill_patch_c<T, 32>(V, t, P, interior);
-    case 64: return fill_patch_c<T, 64>(V, t, P, interior);
-    default: return fill_patch_c<T, 0>(V, t, P, interior);
+    case 1: return fill_patch_c<T, 1>(V, N, P, interior);
+    case 2: return fill_patch_c<T, 2>(V, N, P, interior);
+    case 4: return fill_patch_c<T, 4>(V, N, P, interior);
+    case 8: return fill_patch_c<T, 8>(V, N, P, interior);
+    case 16: return fill_patch_c<T, 16>(V, N, P, interior);
+    case 32: return fill_patch_c<T, 32>(V, N, P, interior);
+    case 64: return fill_patch_c<T, 64>(V, N, P, interior);
+    default: return fill_patch_c<T, 0>(V, N, P, interior);
   }
 }
 
@@ -309,6 +321,33 @@ void unsplit_column(const T* P, const T* v, int64_t C, T* row) {
     for (int k = 0; k < 27; ++k) {
       const int n = (k / 9 == 1 ? 8 : 7) * ((k / 3) % 3 == 1 ? 8 : 7) * (k % 3 == 1 ? 8 : 7);
       Ln::store(row + k * C + c0, (r[k] + val * static_cast<T>(n)) * inv);
+    }
+  });
+}
+
+// Column of an unsplit tree whose 26 neighbours are single leaves too (or outside the grid): every
+// shifted cell covers constant blocks only, so its sum is sum_e n(e, k) v_e with v_e the value of
+// neighbour e and n(e, k) = prod over the axes of the overlap of the cell shifted by k - 1 with
+// block e - 1 (8 for the tree itself unshifted, 7 and 1 when shifted by one); no patch needed.
+template <typename T>
+void isolated_column(const Neighbours<T>& N, int64_t C, T* row) {
+  // per axis and shift k in {0, 1, 2}: the blocks e with a non-zero overlap and its length
+  static constexpr int kNb[3][2] = {{0, 1}, {1, 1}, {1, 2}}, kLen[3][2] = {{1, 7}, {8, 0}, {7, 1}};
+  const T inv = T(1) / T(512);
+  for_lanes<T>(C, [&]<typename Ln>(int64_t c0) {
+    using L = typename Ln::type;
+    L v[27];
+    for (int e = 0; e < 27; ++e) v[e] = Ln::load(N.base[e] + c0);
+    for (int k = 0; k < 27; ++k) {
+      const int kd = k / 9, kh = (k / 3) % 3, kw = k % 3;
+      L acc = L{} * T(0);
+      for (int i = 0; i < 2; ++i)
+        for (int j = 0; j < 2; ++j)
+          for (int l = 0; l < 2; ++l) {
+            const int n = kLen[kd][i] * kLen[kh][j] * kLen[kw][l];
+            if (n) acc += v[(kNb[kd][i] * 3 + kNb[kh][j]) * 3 + kNb[kw][l]] * static_cast<T>(n);
+          }
+      Ln::store(row + k * C + c0, acc * inv);
     }
   });
 }
@@ -644,7 +683,13 @@ inline void walk_tree(const View<T>& V, int64_t t, T* P, Cell&& cell, Group&& gr
   const int64_t C = V.C;
   const int32_t* tr = V.trees + 4 * t;
   const bool split = isset(tr, 0);
-  fill_patch(V, t, P, split);
+  Neighbours<T> N;
+  find_neighbours(V, t, N);
+  if (!split && !N.any_split) {  // in empty space: 27 constants
+    cell(0, [&](T* row) { isolated_column(N, C, row); });
+    return;
+  }
+  fill_patch(V, N, P, split);
   if (!split) {
     const T* x = V.data + static_cast<int64_t>(V.prefix[t]) * C;
     cell(0, [&](T* row) { unsplit_column(P, x, C, row); });
