@@ -45,7 +45,8 @@ def _moebius_right_8bit(f):
     return t, s.valid[r:r + f * h, c:c + f * w]
 
 
-@pytest.fixture(scope="module", params=[n for n in ("net-x2", "net-x4", "net-x2-nf", "net-x4-nf", "net-x4-ft", "pdnet-x4-ft")
+@pytest.fixture(scope="module", params=[n for n in ("net-x2", "net-x4", "net-x2-nf", "net-x4-nf", "net-x4-ft", "pdnet-x4-ft",
+                                                  "pdnet-x4-ft-k30")
                                         if n in PRETRAINED])
 def shipped(request):
     name = request.param

@@ -33,6 +33,7 @@ PRETRAINED: dict[str, str] = {
     "net-x4-nf": "weights/net-x4-nf.pt",
     "pdnet-x4": "weights/pdnet-x4.pt",
     "pdnet-x4-ft": "weights/pdnet-x4-ft.pt",
+    "pdnet-x4-ft-k30": "weights/pdnet-x4-ft-k30.pt",
     "guided-x4": "weights/guided-x4.pt",
     "pdnet-guided-x4": "weights/pdnet-guided-x4.pt",
 }
@@ -287,7 +288,8 @@ def pretrained(name: str = "net-x4", *, root: str | os.PathLike | None = None):
         ×2, Huber loss, mostly noisy inputs, Table 3.7; ``"net-x4-nf"``, ``"net-x2-nf"``: the same
         fine-tuned on noise-free nearest-neighbour inputs, Table 3.6; ``"pdnet-x4"``: PD-Net,
         the ×4 Net + NLHuber_7-L2 trained end to end,
-        :mod:`thesislib.depth.pdnet`; ``"guided-x4"``: Guided Inverse Net(3), the ×4 Net with a
+        :mod:`thesislib.depth.pdnet`; ``"pdnet-x4-ft"``: the same from the stronger ``"net-x4-ft"``,
+        ``"pdnet-x4-ft-k30"`` with the thesis's K = 30 iterations; ``"guided-x4"``: Guided Inverse Net(3), the ×4 Net with a
         guidance network (:mod:`thesislib.depth.guided`, needs ``guide=`` in
         :func:`super_resolve`); ``"pdnet-guided-x4"``: PD-Net*, guided-x4 +
         NLHuber_7-L2 with weights from the network and the guide, needs ``guide=``; cards in
