@@ -1,7 +1,7 @@
 """The fast paths of the octree convolution against dense conv3d (Eq. 4.10 and its gradients).
 
 The fused kernels take shortcuts for common cases: contractions compiled for C_in in
-{1, 2, 4, ..., 64} with packed weights (C_out a multiple of the vector width), and the closed-form
+{1, 8, 16, 32, 64} with packed weights (C_out a multiple of the vector width), and the closed-form
 column of an unsplit tree whose 26 neighbours are unsplit too (27 constant blocks, no patch).
 Each must equal the definition: conv3d of the dense input averaged over every cell, and torch
 autograd through that for dL/dW and dL/dO.  The structure below has all three kinds of tree
@@ -21,7 +21,7 @@ from test_octree_fast import dense_of, pool_to  # oc2ten / ten2oc(avg) as differ
 from thesislib.octree import fast
 from thesislib.octree import reference as R
 
-# fixed channel counts with packed and unpacked C_out, and an unfixed C_in for contrast
+# fixed channel counts with packed and unpacked C_out, and unfixed C_in (2, 4, 5) for contrast
 CHANNELS = [(1, 8), (2, 8), (4, 16), (8, 8), (8, 12), (16, 32), (32, 64), (64, 8), (5, 8)]
 
 

@@ -20,7 +20,7 @@
 //     unsplit_column); these rows are contracted 8 at a time.
 // The contraction has a generic 256-bit version and two AVX-512 ones, chosen per call from the
 // channel counts and the CPU (Kernel); the hot loops are compiled for x86-64, -v3 and -v4.
-// The generic contractions are also compiled for C_in in {1, 2, 4, ..., 64} (contract8_fixed,
+// The generic contractions are also compiled for C_in in {1, 8, 16, 32, 64} (contract8_fixed,
 // accumulate8_fixed): every column value at a constant offset, the weights packed by vectors.
 // The weight gradient walks the same patches: 8 columns at a time are multiplied by 8 rows of
 // grad_out into a thread's [27][C][C_out] accumulator (accumulate8), no column written.
@@ -77,6 +77,7 @@ struct View {
   int64_t C;
   VoxelTable table;
   std::vector<scalar_t> zero;  // a zero row of C channels (the padding outside the grid)
+  bool sums = false;           // columns of sums over the shifted cells instead of averages
 };
 
 template <typename scalar_t>
@@ -241,8 +242,6 @@ template <typename T>
 void fill_patch(const View<T>& V, const Neighbours<T>& N, T* P, bool interior) {
   switch (V.C) {
     case 1: return fill_patch_c<T, 1>(V, N, P, interior);
-    case 2: return fill_patch_c<T, 2>(V, N, P, interior);
-    case 4: return fill_patch_c<T, 4>(V, N, P, interior);
     case 8: return fill_patch_c<T, 8>(V, N, P, interior);
     case 16: return fill_patch_c<T, 16>(V, N, P, interior);
     case 32: return fill_patch_c<T, 32>(V, N, P, interior);
@@ -277,9 +276,9 @@ inline void windows_hd(const L* sw, int m, int s, L* r) {
 // 27 averages over the cell shifted by (kd-1, kh-1, kw-1), from its (s+2)^3 patch window at padded
 // (d, h, w), separably (w, then h, then d), one channel block at a time.
 template <typename T>
-void cell_column(const T* P, int d, int h, int w, int s, int64_t C, T* row) {
+void cell_column(const T* P, int d, int h, int w, int s, int64_t C, bool sums, T* row) {
   const int m = s + 2;
-  const T inv = T(1) / static_cast<T>(s * s * s);
+  const T inv = sums ? T(1) : T(1) / static_cast<T>(s * s * s);
   for_lanes<T>(C, [&]<typename Ln>(int64_t c0) {
     using L = typename Ln::type;
     L sw[kP * kP * 3], r[27];
@@ -297,9 +296,9 @@ void cell_column(const T* P, int d, int h, int w, int s, int64_t C, T* row) {
 // constant, so each shifted-cell sum is v times the voxels of the shifted cell inside the tree
 // (7 or 8 per axis) plus the halo voxels it covers; the interior of P is never read.
 template <typename T>
-void unsplit_column(const T* P, const T* v, int64_t C, T* row) {
+void unsplit_column(const T* P, const T* v, int64_t C, bool sums, T* row) {
   constexpr int m = kP, s = 8;
-  const T inv = T(1) / T(512);
+  const T inv = sums ? T(1) : T(1) / T(512);
   for_lanes<T>(C, [&]<typename Ln>(int64_t c0) {
     using L = typename Ln::type;
     L sw[kP * kP * 3], r[27];
@@ -330,10 +329,10 @@ void unsplit_column(const T* P, const T* v, int64_t C, T* row) {
 // neighbour e and n(e, k) = prod over the axes of the overlap of the cell shifted by k - 1 with
 // block e - 1 (8 for the tree itself unshifted, 7 and 1 when shifted by one); no patch needed.
 template <typename T>
-void isolated_column(const Neighbours<T>& N, int64_t C, T* row) {
+void isolated_column(const Neighbours<T>& N, int64_t C, bool sums, T* row) {
   // per axis and shift k in {0, 1, 2}: the blocks e with a non-zero overlap and its length
   static constexpr int kNb[3][2] = {{0, 1}, {1, 1}, {1, 2}}, kLen[3][2] = {{1, 7}, {8, 0}, {7, 1}};
-  const T inv = T(1) / T(512);
+  const T inv = sums ? T(1) : T(1) / T(512);
   for_lanes<T>(C, [&]<typename Ln>(int64_t c0) {
     using L = typename Ln::type;
     L v[27];
@@ -564,13 +563,13 @@ constexpr int64_t k_off(Rows R, int k, int64_t C) {
 }
 
 // --------------------------------------------- contractions with the input channels fixed
-// For the channel counts of the usual networks (CC = C in {1, 2, 4, 8, 16, 32, 64}) the generic
+// For the channel counts of the usual networks (CC = C in {1, 8, 16, 32, 64}) the generic
 // contractions are compiled with C known, so that every column value is read at a constant offset
 // from one pointer (the row and kernel offsets of layout R are compile-time constants) and the
-// channel loop is unrolled; the weights (the weight gradient) are packed by vectors of output
+// channel loop is unrolled by 8; the weights (the weight gradient) are packed by vectors of output
 // channels, [C_out / lanes][27][C][lanes], so they are read (written) sequentially too.  Same
 // arithmetic in the same order as contract8_vec / accumulate8.
-constexpr bool fixed_channels(int64_t C) { return C == 1 || C == 2 || C == 4 || C == 8 || C == 16 || C == 32 || C == 64; }
+constexpr bool fixed_channels(int64_t C) { return C == 1 || C == 8 || C == 16 || C == 32 || C == 64; }
 
 template <typename T>
 inline bool packable(int64_t C, int64_t Co) { return fixed_channels(C) && Co > 0 && Co % kLanes<T> == 0; }
@@ -588,7 +587,7 @@ inline void contract8_fixed(const T* x0, const T* Wp, const T* bias, int64_t Co,
     const T* wk = Wp + co0 * 27 * CC;
     for (int k = 0; k < 27; ++k, wk += CC * Ln) {
       const T* xk = x0 + k_off(R, k, CC);
-#pragma GCC unroll 64
+#pragma GCC unroll 8
       for (int ci = 0; ci < CC; ++ci) {
         const V wv = vload(wk + ci * Ln);
 #pragma GCC unroll 8
@@ -612,7 +611,7 @@ inline void accumulate8_fixed(const T* x0, int64_t Co, const T* const* gs, T* Ap
     T* ak = Ap + co0 * 27 * CC;
     for (int k = 0; k < 27; ++k, ak += CC * Ln) {
       const T* xk = x0 + k_off(R, k, CC);
-#pragma GCC unroll 64
+#pragma GCC unroll 8
       for (int ci = 0; ci < CC; ++ci) {
         V a0 = vload(ak + ci * Ln), a1 = xk[row_off(R, 1, CC) + ci] * g[1];
         a0 += xk[row_off(R, 0, CC) + ci] * g[0];
@@ -632,8 +631,6 @@ template <typename F>
 inline void with_fixed_channels(int64_t C, F&& f) {
   switch (C) {
     case 1: return f.template operator()<1>();
-    case 2: return f.template operator()<2>();
-    case 4: return f.template operator()<4>();
     case 8: return f.template operator()<8>();
     case 16: return f.template operator()<16>();
     case 32: return f.template operator()<32>();
@@ -686,17 +683,17 @@ inline void walk_tree(const View<T>& V, int64_t t, T* P, Cell&& cell, Group&& gr
   Neighbours<T> N;
   find_neighbours(V, t, N);
   if (!split && !N.any_split) {  // in empty space: 27 constants
-    cell(0, [&](T* row) { isolated_column(N, C, row); });
+    cell(0, [&](T* row) { isolated_column(N, C, V.sums, row); });
     return;
   }
   fill_patch(V, N, P, split);
   if (!split) {
     const T* x = V.data + static_cast<int64_t>(V.prefix[t]) * C;
-    cell(0, [&](T* row) { unsplit_column(P, x, C, row); });
+    cell(0, [&](T* row) { unsplit_column(P, x, C, V.sums, row); });
     return;
   }
   for_each_leaf(tr, [&](int, int di, int d, int h, int w, int s) {
-    if (s > 1) cell(di, [&](T* row) { cell_column(P, d, h, w, s, C, row); });
+    if (s > 1) cell(di, [&](T* row) { cell_column(P, d, h, w, s, C, V.sums, row); });
   });
   // size-1 leaves: the 8 siblings of each set depth-2 bit, consecutive in data order
   int di = n_leaves_of_tree(tr) - 8 * cnt1(tr, 9, 73);
@@ -927,9 +924,11 @@ at::Tensor oc2col(const at::Tensor& trees, const at::Tensor& prefix, const at::T
   return col;
 }
 
-at::Tensor conv3x3x3(const at::Tensor& trees, const at::Tensor& prefix, const at::Tensor& data, std::vector<int64_t> grid,
-                     const at::Tensor& weight, const at::Tensor& bias) {
-  Grid G = check_conv(trees, prefix, data, grid, weight, bias, "conv3x3x3");
+namespace {
+// The fused forward; sums: every output is the sum over its cell instead of the average (Eq. 4.10
+// times |Q_i|, the adjoint's form: conv3x3x3_backward's input gradient).
+at::Tensor conv_fused(const at::Tensor& trees, const at::Tensor& prefix, const at::Tensor& data, const Grid& G,
+                      const at::Tensor& weight, const at::Tensor& bias, bool sums) {
   const int64_t Co = weight.size(0), L = data.size(0);
   auto out = at::empty({L, Co}, data.options());
   const int64_t C = data.size(1);
@@ -943,7 +942,8 @@ at::Tensor conv3x3x3(const at::Tensor& trees, const at::Tensor& prefix, const at
       wp = w.view({27 * C, Co / kLanes<scalar_t>, kLanes<scalar_t>}).permute({1, 0, 2}).contiguous();
     const Weights<scalar_t> Wt{w.data_ptr<scalar_t>(), kernel == kPairs ? w2.data_ptr<scalar_t>() : nullptr,
                                wp.defined() ? wp.data_ptr<scalar_t>() : nullptr, bias.data_ptr<scalar_t>(), C, Co, kernel};
-    const View<scalar_t> V = make_view<scalar_t>(trees, prefix, data, G);
+    View<scalar_t> V = make_view<scalar_t>(trees, prefix, data, G);
+    V.sums = sums;
     const auto bounds = balanced_bounds(V.prefix, G.blocks(), L, 4 * at::get_num_threads());
     at::parallel_for(0, static_cast<int64_t>(bounds.size()) - 1, 1, [&](int64_t p0, int64_t p1) {
       Scratch<scalar_t> S(C, Co);
@@ -951,6 +951,13 @@ at::Tensor conv3x3x3(const at::Tensor& trees, const at::Tensor& prefix, const at
     });
   });
   return out;
+}
+}  // namespace
+
+at::Tensor conv3x3x3(const at::Tensor& trees, const at::Tensor& prefix, const at::Tensor& data, std::vector<int64_t> grid,
+                     const at::Tensor& weight, const at::Tensor& bias) {
+  Grid G = check_conv(trees, prefix, data, grid, weight, bias, "conv3x3x3");
+  return conv_fused(trees, prefix, data, G, weight, bias, false);
 }
 
 at::Tensor conv3x3x3_gemm(const at::Tensor& trees, const at::Tensor& prefix, const at::Tensor& data,
@@ -1008,12 +1015,13 @@ std::vector<at::Tensor> conv3x3x3_backward(const at::Tensor& trees, const at::Te
   auto gb = grad_out.sum(0);
   // grad data_j = |Q_j| * conv(O with data g / |Q|, flipped and transposed W)_j: the adjoint of
   // "average over Q_i of a correlation" is "sum over Q_j of a correlation with the flipped kernel"
+  // (the fused forward in its sums form, so |Q_j| is never divided out and multiplied back)
   at::Tensor gdata;
   if (need_data) {
     auto vol = leaf_sizes(trees, prefix, grid).to(data.scalar_type()).pow(3).unsqueeze(1);
     auto wflip = weight.flip({2, 3, 4}).transpose(0, 1).contiguous();
     auto zero = at::zeros({C}, data.options());
-    gdata = conv3x3x3(trees, prefix, (grad_out / vol).contiguous(), grid, wflip, zero).mul_(vol);
+    gdata = conv_fused(trees, prefix, (grad_out / vol).contiguous(), G, wflip, zero, true);
   }
   return {gdata, gw, gb};
 }
