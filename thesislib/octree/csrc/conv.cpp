@@ -1,5 +1,6 @@
 // Octree convolution (Eq. 4.10): fused direct kernels for the forward pass and the weight
-// gradient (the input gradient is the forward kernel with the flipped, transposed weights).
+// gradient (the input gradient is the forward kernel with the flipped, transposed weights, summing
+// instead of averaging over each cell: conv_fused's sums form).
 //
 // out_i = b + (1/|Q_i|) sum_{p in Q_i} sum_k W_k x(p + k)
 //       = b + sum_k W_k col_i[k],   col_i[k] = (1/|Q_i|) sum_{q in Q_i + k} x(q),
@@ -11,13 +12,15 @@
 // (Fig. 4.8).  Both kernels therefore work tree by tree on a thread-local 10^3 patch of dense
 // values, gathered once per tree (fill_patch): the tree's own leaves fill its interior and each
 // neighbour contributes its slab, every patch voxel one row copy through a base pointer and a
-// voxel -> leaf table per tree (a split tree's rows, or a single leaf's row for all its voxels).  From the patch
+// voxel -> leaf table per tree (a split tree's rows, or a single leaf's row for all its voxels).
+// From the patch
 //   * a size-1 leaf's column is just the 27 patch values around it, and the 8 siblings of a
 //     depth-2 cell are contracted with W together (contract8: 8 x C_out accumulators kept in
 //     vector registers, no column ever written to memory);
 //   * a cell of size s >= 2 reduces its (s+2)^3 window to its 27 shifted-cell averages by
 //     separable running window sums (cell_column; an unsplit tree needs only its halo,
-//     unsplit_column); these rows are contracted 8 at a time.
+//     unsplit_column, and one among unsplit neighbours not even that: 27 constant blocks,
+//     isolated_column); these rows are contracted 8 at a time.
 // The contraction has a generic 256-bit version and two AVX-512 ones, chosen per call from the
 // channel counts and the CPU (Kernel); the hot loops are compiled for x86-64, -v3 and -v4.
 // The generic contractions are also compiled for C_in in {1, 8, 16, 32, 64} (contract8_fixed,
