@@ -200,3 +200,16 @@ def test_shipped_classifier_is_right_on_80_percent_of_the_250_test_meshes_as_its
     recorded = json.loads(data.path("results/octnet/equal-budget/classification-octnet-r32-s0.json").read_text())
     assert acc >= 0.80, acc
     assert abs(acc - recorded["accuracy"]) <= 1 / 250 + 1e-12, (acc, recorded["accuracy"])
+
+
+def test_from_checkpoint_rebuilds_the_same_function_in_either_representation():
+    torch.manual_seed(3)
+    for octree in (True, False):
+        net = models.ShapeResNet(8, octree).eval()
+        ck = dict(state_dict=net.state_dict(), task="classification", resolution=8,
+                  arch="octnet" if octree else "dense", classes=["a"] * 10)
+        back = models.from_checkpoint(ck)
+        assert back.octree == octree and not back.training and back.classes == ("a",) * 10
+        o = _fully_split(2, 8, 4).with_data(_fully_split(2, 8, 4).data.float())
+        x = o if octree else fast.to_dense(o)
+        torch.testing.assert_close(back(x), net(x), rtol=0, atol=0)

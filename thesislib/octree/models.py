@@ -493,14 +493,36 @@ def pretrained(name: str) -> ShapeResNet:
     if name not in PRETRAINED:
         raise ValueError(f"name: unknown pretrained model {name!r}; known: {sorted(PRETRAINED)}")
     spec = PRETRAINED[name]
-    ck = torch.load(_data.path(spec["file"]), map_location="cpu", weights_only=True)
+    return from_checkpoint(torch.load(_data.path(spec["file"]), map_location="cpu", weights_only=True))
+
+
+def from_checkpoint(ck: dict) -> ShapeResNet:
+    """The network of a weights dict written by the trainers (``<run>.weights.pt``), in eval mode.
+
+    .. math:: (\text{task}, R, \text{arch}, \theta) \mapsto f_\theta
+
+    Parameters
+    ----------
+    ck : dict
+        Keys ``state_dict``, ``task``, ``resolution``, ``arch`` (``"octnet"`` or ``"dense"``),
+        ``classes`` (optional for classifiers and orientation nets; segmentation also needs
+        ``in_channels`` and ``widths``).
+
+    Returns
+    -------
+    ShapeResNet or SegmentationUNet
+        Weights loaded, eval mode, ``model.classes`` from ``ck`` (if it has them).
+
+    Thesis: §4.4.1-§4.4.3 (the trained networks)
+    """
     if ck["task"] == "segmentation":
         model = SegmentationUNet(int(ck["in_channels"]), len(ck["classes"]), tuple(ck["widths"]), ck["arch"] == "octnet")
         model.resolution = int(ck["resolution"])
     else:
         model = build(ck["task"], int(ck["resolution"]), ck["arch"] == "octnet")
     model.load_state_dict(ck["state_dict"])
-    model.classes = tuple(ck["classes"])
+    if "classes" in ck:
+        model.classes = tuple(ck["classes"])
     return model.eval()
 
 

@@ -70,15 +70,13 @@ def load_weights(path: str | Path) -> models.ShapeResNet:
     if not path.is_file():
         raise FileNotFoundError(f"path: no weights file {path} (train the run first, e.g. "
                                 f"tools/octnet_classification_runs.sh)")
-    w = torch.load(path, map_location="cpu", weights_only=False)
+    w = torch.load(path, map_location="cpu", weights_only=True)
     missing = [k for k in ("state_dict", "task", "resolution", "arch") if not isinstance(w, dict) or k not in w]
     if missing:
         raise ValueError(f"path: {path} is not a weights file of thesislib.octree.train (missing {missing})")
     if w["arch"] not in ARCHS:
         raise ValueError(f"path: {path} has arch {w['arch']!r}, expected one of {ARCHS}")
-    model = models.build(w["task"], int(w["resolution"]), octree=w["arch"] == "octnet")
-    model.load_state_dict(w["state_dict"])
-    return model.eval()
+    return models.from_checkpoint(w)
 
 
 def cross_accuracy(model: models.ShapeResNet, test_set) -> dict[str, float]:
