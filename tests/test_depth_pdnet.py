@@ -153,6 +153,27 @@ def test_training_resumes_to_the_same_weights(tmp_path):
         pdnet.train_pdnet({**cfg, "lr_net": 5e-4}, progress=False)
 
 
+def test_schedule_and_stop_after_epoch_resume_exactly(tmp_path):
+    """A cosine-scheduled run split over several calls ends with the uninterrupted weights."""
+    from thesislib.depth.train import lr_factor
+    sch = {"name": "cosine", "epochs": 2, "min_factor": 0.1}
+    full = pdnet.train_pdnet({**_tiny_run(tmp_path, out="a"), "lr_schedule": sch},
+                             progress=False)
+    assert [r["lr_factor"] for r in full["history"][1:]] == [1.0, lr_factor(sch, 1)]
+    cfg_b = {**_tiny_run(tmp_path, out="b"), "lr_schedule": sch}
+    for stop in (1, 1, 2):  # a repeated stop at an epoch already run does nothing
+        got = pdnet.train_pdnet(cfg_b, progress=False, stop_after_epoch=stop)
+        assert [r["epoch"] for r in got["history"]] == list(range(stop + 1))
+    a = torch.load(tmp_path / "a" / "last.pt", weights_only=False)
+    b = torch.load(tmp_path / "b" / "last.pt", weights_only=False)
+    assert all(torch.equal(a["model"][k], b["model"][k]) for k in a["model"])
+    lrs = [g["lr"] for g in b["optimizer"]["param_groups"]]
+    base = [g["lr"] for g in a["optimizer"]["param_groups"]]
+    assert lrs == base and lrs[0] == pytest.approx(pdnet.TRAIN_DEFAULTS["lr_net"] * 0.55)
+    with pytest.raises(ValueError, match="lr_schedule"):
+        pdnet.load_train_config({**_tiny_run(tmp_path, out="c"), "lr_schedule": {"name": "exp"}})
+
+
 def test_strategy_var_keeps_the_network(tmp_path):
     cfg = _tiny_run(tmp_path, strategy="var", epochs=1, out="v")
     pdnet.train_pdnet(cfg, progress=False)

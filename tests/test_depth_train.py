@@ -12,7 +12,8 @@ import torch
 import torch.multiprocessing as mp
 
 from thesislib.depth.patches import DepthScaling, load_maps, make_patches
-from thesislib.depth.train import _build, load_config, loss_fn, main, resolve_files, train
+from thesislib.depth.train import (_build, load_config, loss_fn, lr_factor, main, resolve_files,
+                                   train)
 
 torch.set_num_threads(1)
 
@@ -212,6 +213,46 @@ def test_resume_equals_uninterrupted(renders, tmp_path):
         [r["train_loss"] for r in resumed["history"]]
     with pytest.raises(ValueError, match="another config"):
         train(_cfg(renders, tmp_path / "part", lr=5e-4), progress=False)
+
+
+def test_cosine_schedule_values_and_errors():
+    sch = {"name": "cosine", "epochs": 4, "min_factor": 0.1}
+    # eta_e / eta_0 = m + (1 - m) (1 + cos(pi e / E)) / 2, constant m after E epochs
+    want = [1.0, 0.1 + 0.9 * (1 + np.cos(np.pi / 4)) / 2, 0.55,
+            0.1 + 0.9 * (1 + np.cos(3 * np.pi / 4)) / 2, 0.1, 0.1]
+    np.testing.assert_allclose([lr_factor(sch, e) for e in range(6)], want, rtol=0, atol=1e-15)
+    assert lr_factor(None, 7) == 1.0
+    for bad, msg in (({"name": "step", "epochs": 3}, "cosine"),
+                     ({"name": "cosine", "epochs": 0}, "epochs"),
+                     ({"name": "cosine", "epochs": 3, "min_factor": 1.5}, "min_factor"),
+                     ({"name": "cosine", "epochs": 3, "gamma": 0.5}, "unknown")):
+        with pytest.raises(ValueError, match=msg):
+            lr_factor(bad, 0)
+
+
+def test_cosine_schedule_reaches_adam_and_resumes_exactly(renders, tmp_path):
+    sch = {"name": "cosine", "epochs": 3, "min_factor": 0.2}
+    full = train(_cfg(renders, tmp_path / "full", lr=2e-3, lr_schedule=sch), progress=False)
+    assert [r["lr_factor"] for r in full["history"]] == [lr_factor(sch, e) for e in range(3)]
+    # the optimizer of the last epoch ran at the scheduled rate
+    state = torch.load(tmp_path / "full" / "last.pt", weights_only=False)
+    assert state["optimizer"]["param_groups"][0]["lr"] == pytest.approx(2e-3 * lr_factor(sch, 2))
+    train(_cfg(renders, tmp_path / "part", lr=2e-3, lr_schedule=sch), progress=False,
+          stop_after_epoch=2)
+    train(_cfg(renders, tmp_path / "part", lr=2e-3, lr_schedule=sch), progress=False)
+    a, b = _weights(tmp_path / "full" / "last.pt"), _weights(tmp_path / "part" / "last.pt")
+    for k in a:
+        torch.testing.assert_close(a[k], b[k], rtol=0, atol=0)
+    # a schedule changes the run: a constant-rate run from the same seed ends elsewhere
+    train(_cfg(renders, tmp_path / "const", lr=2e-3), progress=False)
+    c = _weights(tmp_path / "const" / "last.pt")
+    assert any((a[k] - c[k]).abs().max() > 0 for k in a)
+    with pytest.raises(ValueError, match="another config"):
+        train(_cfg(renders, tmp_path / "part", lr=2e-3,
+                   lr_schedule={"name": "cosine", "epochs": 5}), progress=False)
+    with pytest.raises(ValueError, match="min_factor"):
+        load_config(_cfg(renders, tmp_path / "x", lr_schedule={"name": "cosine", "epochs": 2,
+                                                                "min_factor": -1}))
 
 
 def test_init_starts_from_the_given_weights(renders, tmp_path):

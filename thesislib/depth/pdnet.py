@@ -484,6 +484,7 @@ TRAIN_DEFAULTS: dict = {
     "lr_net": 1e-4,
     "lr_head": 1e-3,
     "lr_var": 1e-2,
+    "lr_schedule": None,              # e.g. {"name": "cosine", "epochs": 12, "min_factor": 0.1}
     "batch_size": 8,
     "epochs": 10,
     "patches_per_map": 4,
@@ -524,7 +525,7 @@ def load_train_config(path_or_dict) -> dict:
 
     import yaml
 
-    from .train import load_config
+    from .train import load_config, lr_factor
     user = copy.deepcopy(path_or_dict) if isinstance(path_or_dict, dict) else \
         yaml.safe_load(Path(path_or_dict).read_text())
     if not isinstance(user, dict):
@@ -547,6 +548,7 @@ def load_train_config(path_or_dict) -> dict:
     for key in ("lr_net", "lr_head", "lr_var"):
         if not (isinstance(cfg[key], (int, float)) and cfg[key] > 0):
             raise ValueError(f"load_train_config: {key} must be > 0, got {cfg[key]!r}")
+    lr_factor(cfg["lr_schedule"], 0)  # validates the schedule
     base = cfg["base"]
     if not isinstance(base, dict):
         bp = Path(base)
@@ -636,7 +638,8 @@ def train_pdnet(config, *, resume: bool = True, progress: bool = True,
 
     Patches, degradations, loss and validation maps are the Net's (``base``); the three
     parameter groups (network, weight head, variational) have their own learning rates
-    (``lr_net``, ``lr_head``, ``lr_var``; the variational parameters are logarithms).  After
+    (``lr_net``, ``lr_head``, ``lr_var``; the variational parameters are logarithms), each times
+    the epoch's ``lr_schedule`` factor (:func:`thesislib.depth.train.lr_factor`).  After
     every epoch the validation MAE (through ``super_resolve``) selects ``best.pt``; epoch 0
     (the untrained PD-Net = Net + PD) is validated first.  Files as
     :mod:`thesislib.depth.train`: ``last.pt``, ``best.pt``, ``history.json`` (atomic).
@@ -650,7 +653,8 @@ def train_pdnet(config, *, resume: bool = True, progress: bool = True,
     progress : bool
         Print one line per epoch.
     stop_after_epoch : int, optional
-        Stop after this many epochs (the resume test).
+        Stop after this (1-based) epoch, as if killed there; a later call with the same
+        config resumes from it (``--stop-after-epoch``: one process per few epochs).
 
     Returns
     -------
@@ -670,7 +674,7 @@ def train_pdnet(config, *, resume: bool = True, progress: bool = True,
     from pathlib import Path
 
     from .patches import DepthScaling, load_maps, make_patches
-    from .train import _validation_set, loss_fn, resolve_files
+    from .train import _validation_set, loss_fn, resolve_files, set_epoch_lr
     cfg = load_train_config(config)
     tc = cfg["train_cfg"]
     torch.set_num_threads(int(cfg["threads"]))
@@ -689,10 +693,12 @@ def train_pdnet(config, *, resume: bool = True, progress: bool = True,
     if cfg["strategy"] in ("var", "both"):
         groups += [{"params": list(model.variational.parameters()), "lr": float(cfg["lr_var"])}]
     opt = torch.optim.Adam(groups, betas=(0.9, 0.999))
+    base_lrs = [g["lr"] for g in opt.param_groups]
     maps = load_maps(resolve_files(tc["train"]))
     valset = _validation_set(tc, load_maps(resolve_files(tc["val"])))
     fingerprint = json.dumps({k: v for k, v in cfg.items() if k not in ("out_dir", "threads",
-                                                                          "epochs")},
+                                                                          "epochs")
+                              and not (k == "lr_schedule" and v is None)},
                              sort_keys=True, default=str)
     ck = out / "last.pt"
     history: list = []
@@ -727,8 +733,11 @@ def train_pdnet(config, *, resume: bool = True, progress: bool = True,
     b = int(cfg["batch_size"])
     n_patches = len(maps) * int(cfg["patches_per_map"])
     loss_name, eps = tc["loss"]["name"], float(tc["loss"].get("eps", 0.004))
-    for epoch in range(start, int(cfg["epochs"])):
+    end = int(cfg["epochs"]) if stop_after_epoch is None else min(int(cfg["epochs"]),
+                                                                  int(stop_after_epoch))
+    for epoch in range(start, end):
         t0 = time.time()
+        lr_e = set_epoch_lr(opt, base_lrs, cfg["lr_schedule"], epoch)
         g = torch.Generator().manual_seed(int(cfg["seed"]) * 1_000_003 + epoch)
         idx = torch.randperm(n_patches, generator=g).tolist()
         steps = len(idx) // b
@@ -753,6 +762,7 @@ def train_pdnet(config, *, resume: bool = True, progress: bool = True,
         with torch.no_grad():
             p = model.variational.params()
         row = {"epoch": epoch + 1, "train_loss": float(np.mean(losses)), "steps": steps,
+               "lr_factor": lr_e,
                **{f"val_{k}": v for k, v in metrics.items()},
                "lam": float(p.lam), "sigma": float(p.sigma), "tau": float(p.tau),
                "theta": float(p.theta), "step_condition": model.variational.step_condition(),
@@ -767,8 +777,6 @@ def train_pdnet(config, *, resume: bool = True, progress: bool = True,
         write_json(out / "history.json", {"history": history, "best": best})
         if progress:
             print(json.dumps(row), flush=True)
-        if stop_after_epoch is not None and epoch + 1 >= stop_after_epoch:
-            break
     return {"history": history, "best_epoch": best["epoch"], "best": best["metrics"],
             "out_dir": str(out)}
 
@@ -1004,6 +1012,8 @@ def main(argv=None) -> int:
     tr = sub.add_parser("train")
     tr.add_argument("--config", required=True)
     tr.add_argument("--fresh", action="store_true")
+    tr.add_argument("--stop-after-epoch", type=int, default=None,
+                    help="stop after this (1-based) epoch; the same config resumes from it")
     t5 = sub.add_parser("table-3-5")
     t5.add_argument("--configs", nargs="+", required=True)
     t5.add_argument("--out", required=True)
@@ -1017,7 +1027,7 @@ def main(argv=None) -> int:
     if args.cmd == "table-3-3":
         run_table_3_3(args.config, args.out, rows=args.rows)
     elif args.cmd == "train":
-        train_pdnet(args.config, resume=not args.fresh)
+        train_pdnet(args.config, resume=not args.fresh, stop_after_epoch=args.stop_after_epoch)
     elif args.cmd == "table-3-5":
         run_table_3_5(args.configs, args.out)
     else:

@@ -27,7 +27,9 @@ Config keys (defaults in :data:`DEFAULTS`): ``model`` (``name`` and constructor 
 (kernel, noise model and weight of each input degradation), ``val_degradation``,
 ``quantize``, ``val_size``, ``val_metric``, ``threads``,
 ``max_steps_per_epoch``, ``scaling``, ``out_dir``, ``init`` (optional: a checkpoint or shipped
-weights file whose weights start the run instead of the orthogonal initialization; fine-tuning).
+weights file whose weights start the run instead of the orthogonal initialization; fine-tuning),
+``lr_schedule`` (optional: ``{"name": "cosine", "epochs": E, "min_factor": m}``, see
+:func:`lr_factor`).
 
 Thesis: §3.4.1 (Experimental set-up), §3.4.2, Eq. (3.40)–(3.42)
 """
@@ -36,6 +38,7 @@ from __future__ import annotations
 import argparse
 import copy
 import json
+import math
 import os
 import sys
 import time
@@ -54,7 +57,7 @@ from .networks import build_network
 from .patches import DepthScaling, load_maps, make_patches
 from .degradation import degrade
 
-__all__ = ["DEFAULTS", "load_config", "resolve_files", "loss_fn", "train", "main"]
+__all__ = ["DEFAULTS", "load_config", "resolve_files", "loss_fn", "lr_factor", "set_epoch_lr", "train", "main"]
 
 #: Defaults of every config key (the thesis's set-up where it states one).
 DEFAULTS: dict = {
@@ -79,6 +82,7 @@ DEFAULTS: dict = {
     "scaling": {"offset": 0.0, "scale": 255.0, "train_range": [70.0, 220.0]},
     "out_dir": None,
     "init": None,
+    "lr_schedule": None,
 }
 
 _LOSSES = ("mse", "mae", "huber")
@@ -142,10 +146,89 @@ def load_config(path_or_dict) -> dict:
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0 \
                 or (typ is int and int(v) != v):
             raise ValueError(f"load_config: {key} must be a positive {typ.__name__}, got {v!r}")
+    lr_factor(cfg["lr_schedule"], 0)  # validates the schedule
     if cfg["val_metric"] not in COLUMNS:
         raise ValueError(f"load_config: val_metric must be one of {COLUMNS}, "
                          f"got {cfg['val_metric']!r}")
     return cfg
+
+
+def lr_factor(schedule: dict | None, epoch: int) -> float:
+    r"""The factor of the base learning rate in epoch ``epoch`` (0-based) of a schedule.
+
+    ``None`` is a constant rate; ``{"name": "cosine", "epochs": E, "min_factor": m}`` is the
+    cosine decay (Loshchilov & Hutter) from the base rate down to ``m`` times it over ``E``
+    epochs, after which it stays at ``m``:
+
+    .. math:: \eta_e = \eta_0 \Big(m + (1 - m)\,\tfrac12\big(1 + \cos\tfrac{\pi \min(e, E)}{E}\big)\Big)
+
+    A pure function of the epoch, so a resumed run uses exactly the rates of an uninterrupted
+    one; ``E`` belongs to the schedule (not to ``epochs``, which is an upper bound that may be
+    raised).
+
+    Parameters
+    ----------
+    schedule : dict or None
+        The ``lr_schedule`` config entry.
+    epoch : int
+        0-based epoch.
+
+    Returns
+    -------
+    float
+        :math:`\eta_e / \eta_0` in :math:`[m, 1]`.
+
+    Raises
+    ------
+    ValueError
+        For an unknown schedule name or key, ``E`` not a positive int, or ``m`` outside [0, 1].
+
+    Thesis: §2.5.5 (optimizers; the thesis trains with a constant Adam rate, §3.4.1 — the
+    schedule is this project's addition for the short CPU runs)
+    """
+    if schedule is None:
+        return 1.0
+    if not isinstance(schedule, dict) or schedule.get("name") != "cosine":
+        raise ValueError(f"lr_schedule must be None or {{'name': 'cosine', 'epochs': E, "
+                         f"'min_factor': m}}, got {schedule!r}")
+    unknown = set(schedule) - {"name", "epochs", "min_factor"}
+    if unknown:
+        raise ValueError(f"lr_schedule: unknown key(s) {sorted(unknown)}; known: name, epochs, "
+                         f"min_factor")
+    e_total, m = schedule.get("epochs"), schedule.get("min_factor", 0.0)
+    if isinstance(e_total, bool) or not isinstance(e_total, int) or e_total < 1:
+        raise ValueError(f"lr_schedule: epochs must be an int >= 1, got {e_total!r}")
+    if isinstance(m, bool) or not isinstance(m, (int, float)) or not 0.0 <= m <= 1.0:
+        raise ValueError(f"lr_schedule: min_factor must be in [0, 1], got {m!r}")
+    t = min(int(epoch), e_total) / e_total
+    return float(m + (1.0 - m) * 0.5 * (1.0 + math.cos(math.pi * t)))
+
+
+def set_epoch_lr(opt: torch.optim.Optimizer, base_lrs: list, schedule: dict | None,
+                 epoch: int) -> float:
+    r"""Set every parameter group's rate to its base rate times :func:`lr_factor`.
+
+    .. math:: \eta_{g,e} = \eta_{g,0}\, \mathrm{lr\_factor}(e)
+
+    Parameters
+    ----------
+    opt : torch.optim.Optimizer
+    base_lrs : list of float
+        The groups' base rates (from the config, not from a resumed optimizer state).
+    schedule : dict or None
+    epoch : int
+
+    Returns
+    -------
+    float
+        The factor applied.
+
+    Thesis: §2.5.5
+    """
+    f = lr_factor(schedule, epoch)
+    for g, base in zip(opt.param_groups, base_lrs):
+        g["lr"] = base * f
+    return f
 
 
 def resolve_files(spec) -> list[str]:
@@ -370,12 +453,13 @@ def train(cfg, *, resume: bool = True, progress: bool = True, stop_after_epoch: 
     if cfg["init"]:
         _load_init(model, cfg)
     opt = torch.optim.Adam(model.parameters(), lr=float(cfg["lr"]), betas=(0.9, 0.999))
+    base_lrs = [g["lr"] for g in opt.param_groups]
     history: list[dict] = []
     best = {"epoch": 0, "metrics": None}
     start = 0
     ck = out / "last.pt"
     fingerprint = json.dumps({k: cfg[k] for k in cfg if k not in ("out_dir", "threads", "epochs")
-                              and not (k == "init" and cfg[k] is None)},
+                              and not (k in ("init", "lr_schedule") and cfg[k] is None)},
                              sort_keys=True, default=str)
     if resume and ck.is_file():
         state = torch.load(ck, map_location="cpu", weights_only=False)
@@ -400,6 +484,7 @@ def train(cfg, *, resume: bool = True, progress: bool = True, stop_after_epoch: 
                    file=sys.stderr, mininterval=5.0)
     for epoch in range(start, int(cfg["epochs"])):
         t0 = time.time()
+        lr_e = set_epoch_lr(opt, base_lrs, cfg["lr_schedule"], epoch)
         sampler.set_epoch(epoch)
         idx = list(sampler)
         steps = len(idx) // b
@@ -429,7 +514,7 @@ def train(cfg, *, resume: bool = True, progress: bool = True, stop_after_epoch: 
             tl = torch.tensor([train_loss], dtype=torch.float64)
             dist.all_reduce(tl)
             train_loss = float(tl) / world
-        row = {"epoch": epoch + 1, "train_loss": train_loss, "steps": steps}
+        row = {"epoch": epoch + 1, "train_loss": train_loss, "steps": steps, "lr_factor": lr_e}
         if rank == 0:
             metrics = _validate(model, valset, scaling)
             row.update({f"val_{k}": v for k, v in metrics.items()})
