@@ -2,14 +2,14 @@
 # Reproduces data/weights/pdnet-x4-ft2-k30.pt, its card data/weights/pdnet-x4-ft2-k30.md and
 # data/results/pdnet-x4-ft2-k30-table.json (PD-Net, strategy Both, K = 30, from net-x4-ft2).
 # Needs data/weights/net-x4-ft2.pt (net-x4-ft2.sh) and its 80 renders.
-# One thread: training ~35 min (10 epochs of 40 steps, K = 30; 3-4 epochs per process, each resuming from last.pt,
+# One thread: training ~30 min (8 epochs of 40 steps, K = 30; 4 epochs per process, each resuming from last.pt,
 # so the allocator's memory is given back between them), table ~8 min.
 export MALLOC_MMAP_THRESHOLD_=131072 MALLOC_TRIM_THRESHOLD_=131072  # glibc: give large freed buffers back
 set -euo pipefail
 cd "$(dirname "$0")/../../.."
 export OMP_NUM_THREADS=1 MKL_NUM_THREADS=1
 C=thesislib/depth/configs
-for stop in 4 7 10; do
+for stop in 4 8; do
   python -m thesislib.depth.pdnet train --config $C/pdnet-x4-ft2-k30.yaml --stop-after-epoch $stop
 done
 python -m thesislib.depth.pdnet table-3-5 --configs $C/pdnet-x4-ft2-k30.yaml --out data/results/pdnet-x4-ft2-k30-table.json
