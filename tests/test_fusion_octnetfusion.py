@@ -388,3 +388,63 @@ def test_surface_band_without_a_distance_transform_is_the_reference_band(tau):
         want = ref.surface_band(v, tau, kind, thr)
         assert np.array_equal(got, want), (kind, tau)
         assert not got[1].any()
+
+
+def test_lr_at_is_constant_or_a_cosine_from_lr_to_lr_min():
+    from thesislib.fusion import train as tr
+
+    c = tr.FusionTrainConfig(lr=1e-3)
+    assert [tr.lr_at(c, s, 7) for s in range(7)] == [1e-3] * 7
+    c = tr.FusionTrainConfig(lr=1e-3, lr_min=1e-5, lr_schedule="cosine")
+    lrs = [tr.lr_at(c, s, 10) for s in range(10)]
+    assert lrs[0] == pytest.approx(1e-3) and lrs[5] == pytest.approx((1e-3 + 1e-5) / 2)
+    assert all(a > b for a, b in zip(lrs, lrs[1:])) and lrs[-1] > 1e-5
+    # symmetric about the midpoint: eta_s + eta_{S-s} = eta + eta_min
+    assert all(lrs[s] + lrs[10 - s] == pytest.approx(1e-3 + 1e-5) for s in range(1, 10))
+    with pytest.raises(ValueError, match="step must be in"):
+        tr.lr_at(c, 10, 10)
+    with pytest.raises(ValueError, match="lr_schedule"):
+        tr.FusionTrainConfig(lr_schedule="step")
+    with pytest.raises(ValueError, match="lr_min"):
+        tr.FusionTrainConfig(lr=1e-4, lr_min=1e-3)
+
+
+def test_holdout_split_keeps_the_last_shapes_of_each_class(tmp_path):
+    from thesislib.fusion import train as tr
+
+    files = [tmp_path / c / f"{c}_{i:04d}.pt" for c in ("chair", "desk") for i in range(1, 6)]
+    t, v = tr.holdout_split(files, 2)
+    assert [f.stem for f in v] == ["chair_0004", "chair_0005", "desk_0004", "desk_0005"]
+    assert sorted(t + v) == sorted(files) and not set(t) & set(v)
+    assert tr.holdout_split(files, 0) == (files, [])
+    t3, v3 = tr.holdout_split(files, 1, per_class=3)
+    assert [f.stem for f in v3] == ["chair_0003", "desk_0003"] and len(t3) == 4
+    with pytest.raises(ValueError, match="would leave none"):
+        tr.holdout_split(files, 5)
+
+
+def test_fine_tuning_with_schedule_and_selection_resumes_exactly(tmp_path):
+    from thesislib.fusion import train as tr
+
+    samples = tr.analytic_samples(4, (16, 32), seed=1)
+    val = tr.analytic_samples(2, (16, 32), seed=7)
+    base = dict(levels=[16, 32], width=1, depth=2, batch=2, lr=1e-2, data="analytic", ckpt_every=1)
+    start, st0 = tr.train(tr.FusionTrainConfig(epochs=[1, 1], **base), samples, tmp_path / "s", progress=False)
+    w0 = tmp_path / "w0.pt"
+    tr.save_weights(start, tr.FusionTrainConfig(epochs=[1, 1], **base), st0, w0)
+    cfg = dict(base, epochs=[0, 3], lr_schedule="cosine", lr_min=1e-4, init_from=str(w0), n_val=2)
+    # starting from trained weights: stage 2 does not copy level 0 into level 1
+    m0 = tr.build_model(tr.FusionTrainConfig(**cfg))
+    assert all(torch.equal(v, start.state_dict()[k]) for k, v in m0.state_dict().items())
+    full, st = tr.train(tr.FusionTrainConfig(**cfg), samples, tmp_path / "a", progress=False, val_samples=val)
+    vals = [h["val_mae"] for h in st["history"]]
+    assert st["steps"] == 6 and len(vals) == 3
+    assert st["best"]["val_mae"] == min(vals) and st["best"]["epoch"] == 1 + int(np.argmin(vals))
+    assert tr.evaluate(full, val)["mae"] == pytest.approx(min(vals), rel=1e-9)   # the selected weights
+    tr.train(tr.FusionTrainConfig(max_steps=3, **cfg), samples, tmp_path / "b", progress=False, val_samples=val)
+    resumed, st3 = tr.train(tr.FusionTrainConfig(**cfg), samples, tmp_path / "b", progress=False, val_samples=val)
+    assert st3["best"] == st["best"]
+    for k, v in full.state_dict().items():
+        assert torch.allclose(v, resumed.state_dict()[k], atol=1e-6), k
+    with pytest.raises(ValueError, match="init_from"):
+        tr.build_model(tr.FusionTrainConfig(**dict(cfg, width=2)))

@@ -105,7 +105,8 @@ def _pyramid(finest: dict[int, torch.Tensor], resolutions: Sequence[int]) -> lis
 
 
 def dataset_samples(split: str, resolutions: Sequence[int], encoding: str = "tsdf",
-                    classes: Sequence[str] | None = None, root=None, limit: int | None = None) -> list[dict]:
+                    classes: Sequence[str] | None = None, root=None, limit: int | None = None,
+                    files: Sequence | None = None) -> list[dict]:
     """The fusion dataset's samples as per-level dense network inputs and targets.
 
     Level r's target is :math:`T_r / \\tau_r` (the ground-truth TSDF in units of its truncation;
@@ -132,6 +133,8 @@ def dataset_samples(split: str, resolutions: Sequence[int], encoding: str = "tsd
         Dataset root (default: the dataset module's).
     limit : int, optional
         At most this many samples.
+    files : sequence of path-like, optional
+        These dataset files instead of the split's (e.g. one part of :func:`holdout_split`).
 
     Returns
     -------
@@ -149,7 +152,7 @@ def dataset_samples(split: str, resolutions: Sequence[int], encoding: str = "tsd
     from thesislib.fusion import dataset as _ds
     from thesislib.fusion import grid as _grid
 
-    files = _ds.list_samples(root, split, classes)
+    files = _ds.list_samples(root, split, classes) if files is None else [Path(f) for f in files]
     if not files:
         raise ValueError(f"dataset_samples: no dataset files for split {split!r} (classes {classes})")
     out = []
@@ -277,6 +280,18 @@ class FusionTrainConfig:
     ckpt_every : int
     max_steps : int or None
         Stop (with a checkpoint) after this many steps in total (an interruption, for tests).
+    lr_schedule : {"constant", "cosine"}
+        η as a function of the step within a stage (:func:`lr_at`; the thesis: constant).
+    lr_min : float
+        The cosine schedule's last value.
+    init_from : str or None
+        A weights file (:func:`save_weights`) to start from (fine-tuning); its levels are
+        trained, so no stage copies level k-2 into level k-1.
+    n_val : int
+        Shapes per class held out of the training split for model selection (the last ones of
+        each class; the weights of the last stage's epoch with the lowest validation MAE are kept).
+    per_class : int or None
+        Use the first ``per_class`` training-split shapes of each class (validation included).
 
     Thesis: §4.4.4.4 (Experimental Set-Up)
     """
@@ -295,8 +310,19 @@ class FusionTrainConfig:
     n_train: int | None = None
     ckpt_every: int = 20
     max_steps: int | None = None
+    lr_schedule: str = "constant"
+    lr_min: float = 0.0
+    init_from: str | None = None
+    n_val: int = 0
+    per_class: int | None = None
 
     def __post_init__(self):
+        if self.lr_schedule not in LR_SCHEDULES:
+            raise ValueError(f"lr_schedule: must be one of {LR_SCHEDULES}, got {self.lr_schedule!r}")
+        if not 0 <= self.lr_min <= self.lr:
+            raise ValueError(f"lr_min: needs 0 <= lr_min <= lr = {self.lr}, got {self.lr_min}")
+        if isinstance(self.n_val, bool) or not isinstance(self.n_val, int) or self.n_val < 0:
+            raise ValueError(f"n_val: needs an integer >= 0, got {self.n_val!r}")
         if self.encoding not in ENCODINGS:
             raise ValueError(f"encoding: must be one of {ENCODINGS}, got {self.encoding!r}")
         if self.data not in ("dataset", "analytic"):
@@ -321,6 +347,87 @@ class FusionTrainConfig:
         return d
 
 
+#: Learning-rate schedules of :func:`lr_at`.
+LR_SCHEDULES = ("constant", "cosine")
+
+
+def lr_at(cfg: FusionTrainConfig, step: int, total: int) -> float:
+    """The learning rate of step ``step`` (0-based) of a stage of ``total`` steps.
+
+    A pure function of the position in the stage, so a resumed run uses the same rates. Cosine
+    annealing (Loshchilov and Hutter) from η to η_min over the stage:
+
+    .. math:: \\eta_s = \\eta, \\qquad \\eta_s = \\eta_{\\min} + \\tfrac12 (\\eta - \\eta_{\\min})
+              \\bigl(1 + \\cos(\\pi s / S)\\bigr) \\quad (s = 0..S-1)
+
+    Parameters
+    ----------
+    cfg : FusionTrainConfig
+        ``lr``, ``lr_min`` and ``lr_schedule``.
+    step : int
+        s, the step within the stage.
+    total : int
+        S, the stage's steps (epochs x batches per epoch).
+
+    Returns
+    -------
+    float
+
+    Raises
+    ------
+    ValueError
+        If ``step`` is not in [0, total).
+
+    Thesis: §4.4.4.4 (the thesis uses a constant 10⁻⁴; the schedule is this library's choice for short runs)
+    """
+    if not 0 <= step < total:
+        raise ValueError(f"lr_at: step must be in [0, total = {total}), got {step}")
+    if cfg.lr_schedule == "constant":
+        return float(cfg.lr)
+    return float(cfg.lr_min + 0.5 * (cfg.lr - cfg.lr_min) * (1.0 + np.cos(np.pi * step / total)))
+
+
+def holdout_split(files: Sequence, n_val: int, per_class: int | None = None) -> tuple[list, list]:
+    """Training and validation files: the last ``n_val`` of each class (folder) are held out.
+
+    With ``per_class`` only the first ``per_class`` files of each class are used (so the split
+    does not depend on how many more shapes the cache holds).
+
+    .. math:: V = \\bigcup_c \\{\\text{last } n_{\\text{val}} \\text{ files of class } c\\}, \\qquad T = F \\setminus V
+
+    Parameters
+    ----------
+    files : sequence of path-like
+        Sorted dataset files (:func:`thesislib.fusion.dataset.list_samples`), class = parent folder.
+    n_val : int
+    per_class : int, optional
+
+    Returns
+    -------
+    (train, val) : lists of Path, each in the input order
+
+    Raises
+    ------
+    ValueError
+        If a class has no more than ``n_val`` files (nothing would be left to train on).
+
+    Thesis: §4.4.4.4 (training / validation / test shapes per category)
+    """
+    files = [Path(f) for f in files]
+    by_cls: dict[str, list[Path]] = {}
+    for f in files:
+        by_cls.setdefault(f.parent.name, []).append(f)
+    if per_class is not None:
+        by_cls = {c: fs[:per_class] for c, fs in by_cls.items()}
+        files = [f for f in files if f in set(by_cls[f.parent.name])]
+    val = set()
+    for c, fs in by_cls.items():
+        if n_val and len(fs) <= n_val:
+            raise ValueError(f"holdout_split: class {c!r} has {len(fs)} files, n_val = {n_val} would leave none")
+        val.update(fs[len(fs) - n_val:] if n_val else [])
+    return [f for f in files if f not in val], [f for f in files if f in val]
+
+
 def build_model(cfg: FusionTrainConfig) -> onf.OctNetFusion:
     """The network of a run, initialised with the run's seed.
 
@@ -334,10 +441,19 @@ def build_model(cfg: FusionTrainConfig) -> onf.OctNetFusion:
     -------
     OctNetFusion
 
+    With ``cfg.init_from`` the weights of that file instead (same architecture).
+
     Thesis: §4.4.4.4 (He initialisation of the first stage)
     """
     torch.manual_seed(cfg.seed)
-    return onf.OctNetFusion(cfg.levels, CHANNELS[cfg.encoding], cfg.width, cfg.depth, "tsdf")
+    model = onf.OctNetFusion(cfg.levels, CHANNELS[cfg.encoding], cfg.width, cfg.depth, "tsdf")
+    if cfg.init_from:
+        start = load_weights(cfg.init_from)
+        if start.config() != model.config():
+            raise ValueError(f"init_from: {cfg.init_from} holds a network {start.config()}, the run needs "
+                             f"{model.config()}")
+        model.load_state_dict(start.state_dict())
+    return model
 
 
 def default_ckpt_dir() -> Path:
@@ -355,11 +471,15 @@ def default_ckpt_dir() -> Path:
 
 
 def train(cfg: FusionTrainConfig, samples: Sequence[dict], ckpt_dir=None, progress: bool = True,
-          log=None) -> tuple[onf.OctNetFusion, dict]:
+          log=None, val_samples: Sequence[dict] | None = None) -> tuple[onf.OctNetFusion, dict]:
     """Stage-wise training (coarse to fine) with atomic checkpoints and resume.
 
     Stage k = 1..L: ``n_levels = k``, loss summed over levels < k, teacher-forced structures;
-    at the start of stage k >= 2 level k-1 takes level k-2's weights.
+    at the start of stage k >= 2 level k-1 takes level k-2's weights (not when the run starts
+    from trained weights, ``cfg.init_from``). Step s of a stage uses the rate :func:`lr_at`.
+    With ``val_samples`` every epoch of the last stage ends with the validation MAE
+    (:func:`evaluate`, test-time structures); the weights of the best such epoch are kept (in
+    the checkpoint, so a resumed run selects among all epochs) and returned.
 
     .. math:: \\min_\\theta \\sum_{l < k} \\frac{1}{B r_l^3} \\sum_{n,v} |R_{l,nv} - T_{l,nv}| + \\frac{\\lambda}{2} \\|\\theta\\|^2
 
@@ -374,11 +494,14 @@ def train(cfg: FusionTrainConfig, samples: Sequence[dict], ckpt_dir=None, progre
         tqdm progress bar.
     log : callable, optional
         ``log(str)`` for one line per epoch.
+    val_samples : sequence of dict, optional
+        Validation samples (never the test split) for model selection.
 
     Returns
     -------
     (OctNetFusion, dict)
-        The model (eval mode) and the history ``{"epochs": [...], "train_seconds", "steps"}``.
+        The model (eval mode; the selected epoch's weights with ``val_samples``) and the state
+        ``{"history": [...], "elapsed", "steps", "best": {"stage", "epoch", "val_mae"} or None, ...}``.
 
     Raises
     ------
@@ -398,28 +521,31 @@ def train(cfg: FusionTrainConfig, samples: Sequence[dict], ckpt_dir=None, progre
     model = build_model(cfg)
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     ck_path = None if ckpt_dir is False else Path(ckpt_dir or default_ckpt_dir()) / f"{cfg.name}.pt"
-    state = dict(stage=1, epoch=0, pos=0, steps=0, history=[], elapsed=0.0, stage_started=False)
+    state = dict(stage=1, epoch=0, pos=0, steps=0, history=[], elapsed=0.0, stage_started=False, best=None)
+    best_weights = None
     if ck_path is not None and ck_path.exists():
         ck = torch.load(ck_path, map_location="cpu", weights_only=False)
         if ck["key"] == cfg.resume_key():
             model.load_state_dict(ck["model"])
             opt.load_state_dict(ck["opt"])
             state = ck["state"]
+            best_weights = ck.get("best_weights")
             if log:
                 log(f"resumed {ck_path} at stage {state['stage']} epoch {state['epoch']} step {state['pos']}")
 
     def save():
         if ck_path is not None:
             save_torch(dict(key=cfg.resume_key(), model=model.state_dict(), opt=opt.state_dict(),
-                            state=state), ck_path)
+                            state=state, best_weights=best_weights), ck_path)
 
     n = len(samples)
     t_start = time.perf_counter() - state["elapsed"]
     while state["stage"] <= len(cfg.levels):
         k = state["stage"]
-        if k >= 2 and not state["stage_started"]:
+        if k >= 2 and not state["stage_started"] and not cfg.init_from:
             model.init_level_from_previous(k - 1)
         state["stage_started"] = True
+        per_epoch = len(batch_order(n, min(cfg.batch, n), cfg.seed, 1000 * k))
         while state["epoch"] < int(cfg.epochs[k - 1]):
             e = state["epoch"]
             batches = batch_order(n, min(cfg.batch, n), cfg.seed, 1000 * k + e)
@@ -429,6 +555,9 @@ def train(cfg: FusionTrainConfig, samples: Sequence[dict], ckpt_dir=None, progre
             losses = state.setdefault("epoch_losses", [])
             while state["pos"] < len(batches):
                 xs, ts = collate([samples[i] for i in batches[state["pos"]]])
+                lr = lr_at(cfg, e * per_epoch + state["pos"], int(cfg.epochs[k - 1]) * per_epoch)
+                for g in opt.param_groups:
+                    g["lr"] = lr
                 opt.zero_grad(set_to_none=True)
                 out = model(xs, ts, teacher_forcing=True, n_levels=k)
                 loss = model.loss(out, ts)
@@ -447,7 +576,15 @@ def train(cfg: FusionTrainConfig, samples: Sequence[dict], ckpt_dir=None, progre
                     bar.close()
                     return model.eval(), state
             bar.close()
-            rec = dict(stage=k, epoch=e + 1, loss=float(np.mean(losses)), seconds=round(state["elapsed"], 1))
+            rec = dict(stage=k, epoch=e + 1, loss=float(np.mean(losses)),
+                       lr_last=lr_at(cfg, (e + 1) * per_epoch - 1, int(cfg.epochs[k - 1]) * per_epoch))
+            if val_samples and k == len(cfg.levels):
+                rec["val_mae"] = evaluate(model, val_samples)["mae"]
+                if state.get("best") is None or rec["val_mae"] < state["best"]["val_mae"]:
+                    state["best"] = dict(stage=k, epoch=e + 1, val_mae=rec["val_mae"])
+                    best_weights = {kk: v.detach().clone() for kk, v in model.state_dict().items()}
+                state["elapsed"] = time.perf_counter() - t_start
+            rec["seconds"] = round(state["elapsed"], 1)
             state["history"].append(rec)
             if log:
                 log(json.dumps(rec))
@@ -455,6 +592,8 @@ def train(cfg: FusionTrainConfig, samples: Sequence[dict], ckpt_dir=None, progre
             save()
         state.update(stage=k + 1, epoch=0, pos=0, stage_started=False)
         save()
+    if best_weights is not None:
+        model.load_state_dict(best_weights)
     return model.eval(), state
 
 
@@ -586,7 +725,8 @@ def save_weights(model: onf.OctNetFusion, cfg: FusionTrainConfig, state: dict, p
 
     save_torch(dict(state_dict={k: v.float() for k, v in model.state_dict().items()},
                     model=model.config(), train=dataclasses.asdict(cfg),
-                    history=state["history"], train_seconds=state["elapsed"], steps=state["steps"]), path)
+                    history=state["history"], train_seconds=state["elapsed"], steps=state["steps"],
+                    best=state.get("best")), path)
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
@@ -690,6 +830,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--epochs", type=int, nargs="+", default=None, help="epochs per stage")
     ap.add_argument("--batch", type=int, default=4)
     ap.add_argument("--lr", type=float, default=1e-4)
+    ap.add_argument("--lr-schedule", default="constant", choices=LR_SCHEDULES)
+    ap.add_argument("--lr-min", type=float, default=0.0)
+    ap.add_argument("--init-from", default=None, help="start from these weights (fine-tuning)")
+    ap.add_argument("--n-val", type=int, default=0,
+                    help="hold out the last N training shapes of each class for model selection")
+    ap.add_argument("--per-class", type=int, default=None,
+                    help="use the first N training-split shapes of each class (validation included)")
     ap.add_argument("--weight-decay", type=float, default=1e-4)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--data", default="dataset", choices=("dataset", "analytic"))
@@ -756,7 +903,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     epochs = a.epochs or [10] + [5] * (len(a.levels) - 1)
     cfg = FusionTrainConfig(levels=a.levels, encoding=a.encoding, width=a.width, depth=a.depth, epochs=epochs,
                             batch=a.batch, lr=a.lr, weight_decay=a.weight_decay, seed=a.seed, data=a.data,
-                            classes=a.classes, n_train=a.n_train, ckpt_every=a.ckpt_every, max_steps=a.max_steps)
+                            classes=a.classes, n_train=a.n_train, ckpt_every=a.ckpt_every, max_steps=a.max_steps,
+                            lr_schedule=a.lr_schedule, lr_min=a.lr_min, init_from=a.init_from, n_val=a.n_val,
+                            per_class=a.per_class)
 
     def log(msg):
         print(f"[{time.strftime('%H:%M:%S')}] {msg}", flush=True)
@@ -764,11 +913,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     if cfg.data == "analytic":
         train_set = analytic_samples(a.n_train or 32, cfg.levels, cfg.seed)
         test_set = analytic_samples(a.n_test or 8, cfg.levels, cfg.seed + 10_000)
+        val_set = analytic_samples(cfg.n_val, cfg.levels, cfg.seed + 20_000) if cfg.n_val else None
     else:
-        train_set = dataset_samples("train", cfg.levels, cfg.encoding, cfg.classes, limit=a.n_train)
+        from thesislib.fusion import dataset as _ds
+
+        tr_files, val_files = holdout_split(_ds.list_samples(None, "train", cfg.classes), cfg.n_val,
+                                           cfg.per_class)
+        train_set = dataset_samples("train", cfg.levels, cfg.encoding, files=tr_files, limit=a.n_train)
+        val_set = dataset_samples("train", cfg.levels, cfg.encoding, files=val_files) if val_files else None
         test_set = dataset_samples("test", cfg.levels, cfg.encoding, a.test_classes, limit=a.n_test)
-    log(f"{cfg.name}: {len(train_set)} train / {len(test_set)} test samples, levels {cfg.levels}")
-    model, state = train(cfg, train_set, a.ckpt_dir, progress=not a.no_progress, log=log)
+    log(f"{cfg.name}: {len(train_set)} train / {len(val_set or [])} validation / {len(test_set)} test samples, "
+        f"levels {cfg.levels}")
+    model, state = train(cfg, train_set, a.ckpt_dir, progress=not a.no_progress, log=log, val_samples=val_set)
     if cfg.max_steps is not None and state["steps"] >= cfg.max_steps and state["stage"] <= len(cfg.levels):
         log(f"stopped after {state['steps']} steps (max_steps)")
         return 0
@@ -778,7 +934,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     if a.eval_json:
         res = evaluate(model, test_set, None if cfg.data == "dataset" else 1.0)
         res.update(config=dataclasses.asdict(cfg), train_seconds=state["elapsed"], steps=state["steps"],
-                   history=state["history"], test_names=[s["name"] for s in test_set])
+                   history=state["history"], test_names=[s["name"] for s in test_set], selected=state.get("best"),
+                   train_names=[s["name"] for s in train_set], val_names=[s["name"] for s in val_set or []])
         write_json(a.eval_json, res)
         log(f"test: MAE {res['mae']:.3f} mm, RMSE {res['rmse']:.3f} mm, IoU {res['iou']:.3f} -> {a.eval_json}")
     return 0
