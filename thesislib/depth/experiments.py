@@ -97,6 +97,14 @@ def _metric_cells(m: dict) -> str:
     return " | ".join(f"{m[c]:.3f}" for c in _COLS)
 
 
+def _schedule_text(schedule) -> str:
+    """A card's words for a config's ``lr_schedule`` ('' for a constant rate)."""
+    if not schedule:
+        return ""
+    return (f" with a cosine decay to {schedule.get('min_factor', 0.0)}x over "
+            f"{schedule['epochs']} epochs")
+
+
 def _card_training_lines(w: dict, epochs: int, selection: str) -> list[str]:
     """A card's "epochs run" and "wall time" lines from a checkpoint's history."""
     hist = w["history"]
@@ -436,7 +444,8 @@ def write_card(weights, eval_json, out_md, *, command: str, notes: str = "") -> 
              f"{w['spec'].get('up')}{', r' if w['spec'].get('residual') else ''}) x{f}", "",
              f"- file: `data/weights/{Path(weights).name}` (sha256 in `data/MANIFEST.md`)",
              f"- command: `{command}`",
-             f"- seed: {cfg['seed']}; loss: {cfg['loss']}; Adam lr {cfg['lr']}, batch "
+             f"- seed: {cfg['seed']}; loss: {cfg['loss']}; Adam lr {cfg['lr']}"
+             f"{_schedule_text(cfg.get('lr_schedule'))}, batch "
              f"{cfg['batch_size']}, {cfg['patches_per_map']} random {cfg['patch_size']}^2 patches "
              f"per map per epoch; degradations: {cfg.get('degradations')}",
              f"- network: {w['spec']}, scaling {w['scaling']}",

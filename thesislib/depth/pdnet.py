@@ -955,7 +955,8 @@ def write_pdnet_card(weights, table_json, out_md, *, command: str, notes: str = 
     from pathlib import Path
     w = torch.load(weights, map_location="cpu", weights_only=False)
     tab = json.loads(Path(table_json).read_text())
-    from .experiments import _card_training_lines, _finish_card, _metric_cells as fmt
+    from .experiments import _card_training_lines, _finish_card, _schedule_text
+    from .experiments import _metric_cells as fmt
     cfg, hist = w["config"], w["history"]
     labels = {"net": "Net only", "var": "Var only", "both": "Both"}
     lines = [f"# {Path(weights).stem}: PD-Net (MSRCNN(5, d, r) + NLHuber_7-L2, K = "
@@ -964,7 +965,8 @@ def write_pdnet_card(weights, table_json, out_md, *, command: str, notes: str = 
              f"- command: `{command}`",
              f"- strategy: {labels[cfg['strategy']]} (Table 3.5), from `{cfg['init']}`; seed "
              f"{cfg['seed']}; Adam, learning rates network {cfg['lr_net']}, weight head "
-             f"{cfg['lr_head']}, variational {cfg['lr_var']}; batch {cfg['batch_size']} of "
+             f"{cfg['lr_head']}, variational {cfg['lr_var']}"
+             f"{_schedule_text(cfg.get('lr_schedule'))}; batch {cfg['batch_size']} of "
              f"{cfg['patch_size']}^2 patches, {cfg['patches_per_map']} per map per epoch",
              f"- initial variational setting: {cfg['variational']} (Table 3.3, NLHuber_7-L2 at "
              f"K = {cfg['n_iter']}, W = 1)",
