@@ -425,6 +425,7 @@ def test_grid_pool_backward_equals_dense_autograd(ro, mode, seed):
     # sum over the output's voxels divided by cell volume = <g, ten2oc_avg(pool(dense))>
     (pool_to(ro_out, pool(dense_of(ro, data), 2)) * g).sum().backward()
     close(fast.grid_pool_backward(fo, g, mode), data.grad)
+    close(fast.grid_pool_backward(fo, g, mode, out=out), data.grad)  # the forward's output structure given
 
 
 @MANY

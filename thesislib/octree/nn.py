@@ -90,7 +90,7 @@ class GridPoolFunction(Function):
     def forward(ctx, data, structure, mode):
         out = fast.grid_pool(_structure(structure, data), mode)
         ctx.save_for_backward(data)
-        ctx.structure, ctx.mode = _skeleton(structure), mode
+        ctx.structure, ctx.mode, ctx.out = _skeleton(structure), mode, _skeleton(out)  # out: its structure for backward
         ctx.mark_non_differentiable(out.trees, out.prefix_leafs)
         return out.data, out.trees, out.prefix_leafs
 
@@ -99,7 +99,8 @@ class GridPoolFunction(Function):
         if not ctx.needs_input_grad[0]:
             return None, None, None
         (data,) = ctx.saved_tensors
-        return fast.grid_pool_backward(_structure(ctx.structure, data), grad_out.contiguous(), ctx.mode), None, None
+        return fast.grid_pool_backward(_structure(ctx.structure, data), grad_out.contiguous(), ctx.mode,
+                                       out=ctx.out), None, None
 
 
 class GridUnpoolFunction(Function):

@@ -577,56 +577,138 @@ constexpr bool fixed_channels(int64_t C) { return C == 1 || C == 8 || C == 16 ||
 template <typename T>
 inline bool packable(int64_t C, int64_t Co) { return fixed_channels(C) && Co > 0 && Co % kLanes<T> == 0; }
 
+// Register blocks of the fixed-channel contractions: NR of the 8 rows (from row h) times NV vectors of
+// output channels (from co0), NR * NV accumulators.  A block of 8 rows x 1 vector keeps only 8 FMA
+// chains in flight and broadcasts every column value for a single FMA (9 loads per 8 FMAs), short of
+// the two FMA pipes; 4 rows x 3 vectors keeps 12 chains and reuses each broadcast three times (7 loads
+// per 12 FMAs): ~1.3x faster for C_out >= 24 (microbenchmark, AVX2, one core).  C_out is split into
+// blocks of 3 vectors, then 2, then 1 (8 rows x 1, as before); every output is the same sum in the
+// same order whichever block computes it.  The channel loop is unrolled by 2 only (as fast as by 8 in
+// the microbenchmark, and it keeps the compile time of the three block shapes down).
+template <typename T, int CC, Rows R, int NR, int NV>
+__attribute__((always_inline)) inline void contract_block(const T* x0, const T* Wp, const T* bias, int64_t co0, int h,
+                                                          T* const* outs) {
+  using V = vec_t<T>;
+  constexpr int Ln = kLanes<T>;
+  constexpr int64_t kVec = 27 * CC * Ln;  // packed weights of one vector of output channels
+  V acc[NR][NV];
+#pragma GCC unroll 8
+  for (int m = 0; m < NR; ++m)
+#pragma GCC unroll 3
+    for (int v = 0; v < NV; ++v) acc[m][v] = vload(bias + co0 + v * Ln);
+  const T* wk = Wp + co0 * 27 * CC;
+  for (int k = 0; k < 27; ++k, wk += CC * Ln) {
+    const T* xk = x0 + k_off(R, k, CC);
+#pragma GCC unroll 2
+    for (int ci = 0; ci < CC; ++ci) {
+      V wv[NV];
+#pragma GCC unroll 3
+      for (int v = 0; v < NV; ++v) wv[v] = vload(wk + v * kVec + ci * Ln);
+#pragma GCC unroll 8
+      for (int m = 0; m < NR; ++m) {
+        const T x = xk[row_off(R, h + m, CC) + ci];
+#pragma GCC unroll 3
+        for (int v = 0; v < NV; ++v) acc[m][v] += x * wv[v];
+      }
+    }
+  }
+#pragma GCC unroll 8
+  for (int m = 0; m < NR; ++m)
+#pragma GCC unroll 3
+    for (int v = 0; v < NV; ++v) vstore(outs[h + m] + co0 + v * Ln, acc[m][v]);
+}
+
 // outs[m][co] = bias[co] + sum_k sum_ci x0[row_off(m) + k_off(k) + ci] * W[k][ci][co], Wp packed.
 template <typename T, int CC, Rows R>
 inline void contract8_fixed(const T* x0, const T* Wp, const T* bias, int64_t Co, T* const* outs) {
+  constexpr int Ln = kLanes<T>;
+  int64_t co0 = 0;
+  for (; co0 + 3 * Ln <= Co; co0 += 3 * Ln) {
+    contract_block<T, CC, R, 4, 3>(x0, Wp, bias, co0, 0, outs);
+    contract_block<T, CC, R, 4, 3>(x0, Wp, bias, co0, 4, outs);
+  }
+  if (co0 + 2 * Ln <= Co) {
+    contract_block<T, CC, R, 4, 2>(x0, Wp, bias, co0, 0, outs);
+    contract_block<T, CC, R, 4, 2>(x0, Wp, bias, co0, 4, outs);
+    co0 += 2 * Ln;
+  }
+  if (co0 < Co) contract_block<T, CC, R, 8, 1>(x0, Wp, bias, co0, 0, outs);
+}
+
+// The weight gradient's blocks: Ap[v][k][ci] += sum_{m < NR} x[h + m][k, ci] * gs[h + m][co0 + v lanes],
+// NR * NV gradient vectors in registers (4 rows x NV: 4 broadcasts and NV accumulator rows per
+// NR * NV FMAs, against 8 broadcasts and one accumulator row per 8 FMAs for 8 rows x 1).
+template <typename T, int CC, Rows R, int NV>
+__attribute__((always_inline)) inline void accumulate_block4(const T* x0, int64_t co0, int h, const T* const* gs, T* Ap) {
   using V = vec_t<T>;
   constexpr int Ln = kLanes<T>;
-  for (int64_t co0 = 0; co0 < Co; co0 += Ln) {
-    V acc[8];
-    const V b = vload(bias + co0);
-#pragma GCC unroll 8
-    for (int m = 0; m < 8; ++m) acc[m] = b;
-    const T* wk = Wp + co0 * 27 * CC;
-    for (int k = 0; k < 27; ++k, wk += CC * Ln) {
-      const T* xk = x0 + k_off(R, k, CC);
-#pragma GCC unroll 8
-      for (int ci = 0; ci < CC; ++ci) {
-        const V wv = vload(wk + ci * Ln);
-#pragma GCC unroll 8
-        for (int m = 0; m < 8; ++m) acc[m] += xk[row_off(R, m, CC) + ci] * wv;
+  constexpr int64_t kVec = 27 * CC * Ln;
+  V g[4][NV];
+#pragma GCC unroll 4
+  for (int m = 0; m < 4; ++m)
+#pragma GCC unroll 3
+    for (int v = 0; v < NV; ++v) g[m][v] = vload(gs[h + m] + co0 + v * Ln);
+  T* ak = Ap + co0 * 27 * CC;
+  for (int k = 0; k < 27; ++k, ak += CC * Ln) {
+    const T* xk = x0 + k_off(R, k, CC);
+#pragma GCC unroll 2
+    for (int ci = 0; ci < CC; ++ci) {
+      V a[NV];
+#pragma GCC unroll 3
+      for (int v = 0; v < NV; ++v) a[v] = vload(ak + v * kVec + ci * Ln);
+#pragma GCC unroll 4
+      for (int m = 0; m < 4; ++m) {
+        const T x = xk[row_off(R, h + m, CC) + ci];
+#pragma GCC unroll 3
+        for (int v = 0; v < NV; ++v) a[v] += x * g[m][v];
       }
+#pragma GCC unroll 3
+      for (int v = 0; v < NV; ++v) vstore(ak + v * kVec + ci * Ln, a[v]);
     }
-#pragma GCC unroll 8
-    for (int m = 0; m < 8; ++m) vstore(outs[m] + co0, acc[m]);
   }
 }
 
-// Ap[co / lanes][k][ci][co % lanes] += sum_{m < 8} x0[row_off(m) + k_off(k) + ci] * gs[m][co].
+// 8 rows x 1 vector of output channels (two partial sums per accumulator row shorten the FMA chains).
 template <typename T, int CC, Rows R>
-inline void accumulate8_fixed(const T* x0, int64_t Co, const T* const* gs, T* Ap) {
+inline void accumulate_block8(const T* x0, int64_t co0, const T* const* gs, T* Ap) {
   using V = vec_t<T>;
   constexpr int Ln = kLanes<T>;
-  for (int64_t co0 = 0; co0 < Co; co0 += Ln) {
-    V g[8];
+  V g[8];
 #pragma GCC unroll 8
-    for (int m = 0; m < 8; ++m) g[m] = vload(gs[m] + co0);
-    T* ak = Ap + co0 * 27 * CC;
-    for (int k = 0; k < 27; ++k, ak += CC * Ln) {
-      const T* xk = x0 + k_off(R, k, CC);
+  for (int m = 0; m < 8; ++m) g[m] = vload(gs[m] + co0);
+  T* ak = Ap + co0 * 27 * CC;
+  for (int k = 0; k < 27; ++k, ak += CC * Ln) {
+    const T* xk = x0 + k_off(R, k, CC);
 #pragma GCC unroll 8
-      for (int ci = 0; ci < CC; ++ci) {
-        V a0 = vload(ak + ci * Ln), a1 = xk[row_off(R, 1, CC) + ci] * g[1];
-        a0 += xk[row_off(R, 0, CC) + ci] * g[0];
+    for (int ci = 0; ci < CC; ++ci) {
+      V a0 = vload(ak + ci * Ln), a1 = xk[row_off(R, 1, CC) + ci] * g[1];
+      a0 += xk[row_off(R, 0, CC) + ci] * g[0];
 #pragma GCC unroll 3
-        for (int m = 2; m < 8; m += 2) {
-          a0 += xk[row_off(R, m, CC) + ci] * g[m];
-          a1 += xk[row_off(R, m + 1, CC) + ci] * g[m + 1];
-        }
-        vstore(ak + ci * Ln, a0 + a1);
+      for (int m = 2; m < 8; m += 2) {
+        a0 += xk[row_off(R, m, CC) + ci] * g[m];
+        a1 += xk[row_off(R, m + 1, CC) + ci] * g[m + 1];
       }
+      vstore(ak + ci * Ln, a0 + a1);
     }
   }
+}
+
+// Ap[co / lanes][k][ci][co % lanes] += sum_{m < 8} x0[row_off(m) + k_off(k) + ci] * gs[m][co], in
+// blocks of 3, 2, then 1 vector of output channels as contract8_fixed.
+template <typename T, int CC, Rows R>
+inline void accumulate8_fixed(const T* x0, int64_t Co, const T* const* gs, T* Ap) {
+  constexpr int Ln = kLanes<T>;
+  int64_t co0 = 0;
+  for (; co0 + 3 * Ln <= Co; co0 += 3 * Ln) {
+    accumulate_block4<T, CC, R, 3>(x0, co0, 0, gs, Ap);
+    accumulate_block4<T, CC, R, 3>(x0, co0, 4, gs, Ap);
+  }
+  if (co0 + 2 * Ln <= Co) {
+    accumulate_block4<T, CC, R, 2>(x0, co0, 0, gs, Ap);
+    accumulate_block4<T, CC, R, 2>(x0, co0, 4, gs, Ap);
+    co0 += 2 * Ln;
+  }
+  if (co0 < Co) accumulate_block8<T, CC, R>(x0, co0, gs, Ap);
 }
 
 // Runs f.template operator()<CC>() with CC = C for the fixed channel counts (fixed_channels).
@@ -957,6 +1039,34 @@ at::Tensor conv_fused(const at::Tensor& trees, const at::Tensor& prefix, const a
 }
 }  // namespace
 
+namespace {
+// g_l / |Q_l| for every leaf row, tree by tree in one pass (|Q_l| = s_l^3 is a power of two, so
+// multiplying by its reciprocal is exact: the same values as dividing by the volume column, without
+// a leaf-size tensor and a broadcast division).
+at::Tensor per_volume(const at::Tensor& trees, const at::Tensor& prefix, const Grid& G, const at::Tensor& g) {
+  auto out = at::empty_like(g);
+  const int64_t C = g.size(1);
+  const int32_t* tr = trees.data_ptr<int32_t>();
+  const int32_t* pr = prefix.data_ptr<int32_t>();
+  AT_DISPATCH_FLOATING_TYPES(g.scalar_type(), "per_volume", [&] {
+    const scalar_t* x = g.data_ptr<scalar_t>();
+    scalar_t* y = out.data_ptr<scalar_t>();
+    at::parallel_for(0, G.blocks(), 256, [&](int64_t b0, int64_t b1) {
+      for (int64_t t = b0; t < b1; ++t) {
+        const int64_t p = pr[t];
+        for_each_leaf(tr + 4 * t, [&](int, int di, int, int, int, int s) {
+          const scalar_t inv = scalar_t(1) / static_cast<scalar_t>(s * s * s);
+          const scalar_t* xr = x + (p + di) * C;
+          scalar_t* yr = y + (p + di) * C;
+          for (int64_t c = 0; c < C; ++c) yr[c] = xr[c] * inv;
+        });
+      }
+    });
+  });
+  return out;
+}
+}  // namespace
+
 at::Tensor conv3x3x3(const at::Tensor& trees, const at::Tensor& prefix, const at::Tensor& data, std::vector<int64_t> grid,
                      const at::Tensor& weight, const at::Tensor& bias) {
   Grid G = check_conv(trees, prefix, data, grid, weight, bias, "conv3x3x3");
@@ -1021,10 +1131,9 @@ std::vector<at::Tensor> conv3x3x3_backward(const at::Tensor& trees, const at::Te
   // (the fused forward in its sums form, so |Q_j| is never divided out and multiplied back)
   at::Tensor gdata;
   if (need_data) {
-    auto vol = leaf_sizes(trees, prefix, grid).to(data.scalar_type()).pow(3).unsqueeze(1);
     auto wflip = weight.flip({2, 3, 4}).transpose(0, 1).contiguous();
     auto zero = at::zeros({C}, data.options());
-    gdata = conv_fused(trees, prefix, (grad_out / vol).contiguous(), G, wflip, zero, true);
+    gdata = conv_fused(trees, prefix, per_volume(trees, prefix, G, grad_out), G, wflip, zero, true);
   }
   return {gdata, gw, gb};
 }

@@ -52,7 +52,8 @@ def _check_even(grid) -> None:
         raise ValueError(f"o.grid: D, H, W must be even for grid pooling, got {tuple(grid)}")
 
 
-def grid_pool_backward(o: GridOctree, grad_out: torch.Tensor, mode: str = "max") -> torch.Tensor:
+def grid_pool_backward(o: GridOctree, grad_out: torch.Tensor, mode: str = "max",
+                       out: GridOctree | None = None) -> torch.Tensor:
     """Gradient of :func:`grid_pool` w.r.t. the input data.
 
     .. math:: \\frac{\\partial L}{\\partial O^\\text{in}_m} = \\sum_{\\ell} g_\\ell \\sum_{j \\in \\{0,1\\}^3}
@@ -69,6 +70,9 @@ def grid_pool_backward(o: GridOctree, grad_out: torch.Tensor, mode: str = "max")
         Forward input.
     grad_out : Tensor, shape (n_leaves of grid_pool(o), C)
     mode : {"max", "avg"}
+    out : GridOctree, optional
+        The forward output (only its trees and prefix_leafs are read); without it the output
+        structure is rebuilt by pooling one channel of ``o``.
 
     Returns
     -------
@@ -79,7 +83,8 @@ def grid_pool_backward(o: GridOctree, grad_out: torch.Tensor, mode: str = "max")
     _check_octree(o)
     m = _mode(mode, POOL_MODES)
     _check_even(o.grid)
-    out = grid_pool(o.with_data(o.data[:, :1].contiguous()), "avg")  # output structure only
+    if out is None:
+        out = grid_pool(o.with_data(o.data[:, :1].contiguous()), "avg")  # output structure only
     return _ext.grid_pool_backward(o.trees, o.prefix_leafs, o.data.detach(), list(o.grid), out.trees,
                                    out.prefix_leafs, _dense_input(grad_out, "grad_out"), m)
 
