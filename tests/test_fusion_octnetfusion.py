@@ -403,6 +403,11 @@ def test_lr_at_is_constant_or_a_cosine_from_lr_to_lr_min():
     assert all(lrs[s] + lrs[10 - s] == pytest.approx(1e-3 + 1e-5) for s in range(1, 10))
     with pytest.raises(ValueError, match="step must be in"):
         tr.lr_at(c, 10, 10)
+    # warm-up: linear to eta over W steps, then the cosine over the remaining S - W
+    w = tr.FusionTrainConfig(lr=1e-3, lr_min=1e-5, lr_schedule="cosine", lr_warmup=4)
+    assert [tr.lr_at(w, s, 14) for s in range(4)] == pytest.approx([2.5e-4, 5e-4, 7.5e-4, 1e-3])
+    assert [tr.lr_at(w, 4 + s, 14) for s in range(10)] == pytest.approx(lrs)
+    assert tr.lr_at(tr.FusionTrainConfig(lr=1e-3, lr_warmup=2), 5, 7) == 1e-3
     with pytest.raises(ValueError, match="lr_schedule"):
         tr.FusionTrainConfig(lr_schedule="step")
     with pytest.raises(ValueError, match="lr_min"):

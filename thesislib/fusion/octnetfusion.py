@@ -748,17 +748,23 @@ def structure_stats(o: fast.GridOctree) -> dict:
 #: Shipped networks: name -> registered weight file (``thesislib.data``, sha256 in data/MANIFEST.md);
 #: cards ``data/fusion/<name>.md``.
 PRETRAINED: dict[str, str] = {"octnetfusion-32": "fusion/octnetfusion-32.pt",
-                              "octnetfusion-64": "fusion/octnetfusion-64.pt"}
+                              "octnetfusion-64": "fusion/octnetfusion-64.pt",
+                              "octnetfusion-64-v2": "fusion/octnetfusion-64-v2.pt"}
 
-#: The finest training level of each shipped network (its name's suffix).
-_TRAINED_AT: dict[str, int] = {name: int(name.rsplit("-", 1)[1]) for name in PRETRAINED}
+#: The finest training level of each shipped network (the number in its name).
+TRAINED_AT: dict[str, int] = {name: int(name.split("-")[1]) for name in PRETRAINED}
+
+#: The networks :func:`default_name` chooses from (one per finest level). ``octnetfusion-64-v2``
+#: (``octnetfusion-64`` fine-tuned, card ``data/fusion/octnetfusion-64-v2.md``) is not among them:
+#: the committed Table 4.4/4.6/4.8 rows were computed with ``octnetfusion-64``.
+DEFAULTS: tuple[str, ...] = ("octnetfusion-32", "octnetfusion-64")
 
 
 def default_name(resolution: int) -> str:
     r"""The shipped network :func:`fuse` uses at a resolution R.
 
-    The one trained at the largest finest level not above R (below every trained level, the
-    smallest: ``octnetfusion-32``).
+    Among :data:`DEFAULTS`, the one trained at the largest finest level not above R (below every
+    trained level, the smallest: ``octnetfusion-32``).
 
     .. math:: n(R) = \arg\max_{n \,:\, R_n \le R} R_n \quad (\text{else } \arg\min_n R_n)
 
@@ -774,9 +780,9 @@ def default_name(resolution: int) -> str:
 
     Thesis: §4.4.4.4 (a network per output resolution, stage-wise trained)
     """
-    below = [n for n, r in _TRAINED_AT.items() if r <= resolution]
-    pool = below or list(_TRAINED_AT)
-    return (max if below else min)(pool, key=_TRAINED_AT.get)
+    below = [n for n in DEFAULTS if TRAINED_AT[n] <= resolution]
+    pool = below or list(DEFAULTS)
+    return (max if below else min)(pool, key=TRAINED_AT.get)
 
 
 def pretrained(name: str = "octnetfusion-32") -> OctNetFusion:

@@ -284,6 +284,9 @@ class FusionTrainConfig:
         η as a function of the step within a stage (:func:`lr_at`; the thesis: constant).
     lr_min : float
         The cosine schedule's last value.
+    lr_warmup : int
+        Steps of linear warm-up at the start of every stage (a fresh Adam state's first steps
+        move every weight by about η; fine-tuning needs them small).
     init_from : str or None
         A weights file (:func:`save_weights`) to start from (fine-tuning); its levels are
         trained, so no stage copies level k-2 into level k-1.
@@ -312,6 +315,7 @@ class FusionTrainConfig:
     max_steps: int | None = None
     lr_schedule: str = "constant"
     lr_min: float = 0.0
+    lr_warmup: int = 0
     init_from: str | None = None
     n_val: int = 0
     per_class: int | None = None
@@ -319,6 +323,8 @@ class FusionTrainConfig:
     def __post_init__(self):
         if self.lr_schedule not in LR_SCHEDULES:
             raise ValueError(f"lr_schedule: must be one of {LR_SCHEDULES}, got {self.lr_schedule!r}")
+        if isinstance(self.lr_warmup, bool) or not isinstance(self.lr_warmup, int) or self.lr_warmup < 0:
+            raise ValueError(f"lr_warmup: needs an integer >= 0, got {self.lr_warmup!r}")
         if not 0 <= self.lr_min <= self.lr:
             raise ValueError(f"lr_min: needs 0 <= lr_min <= lr = {self.lr}, got {self.lr_min}")
         if isinstance(self.n_val, bool) or not isinstance(self.n_val, int) or self.n_val < 0:
@@ -354,16 +360,18 @@ LR_SCHEDULES = ("constant", "cosine")
 def lr_at(cfg: FusionTrainConfig, step: int, total: int) -> float:
     """The learning rate of step ``step`` (0-based) of a stage of ``total`` steps.
 
-    A pure function of the position in the stage, so a resumed run uses the same rates. Cosine
-    annealing (Loshchilov and Hutter) from η to η_min over the stage:
+    A pure function of the position in the stage, so a resumed run uses the same rates. After
+    W = ``lr_warmup`` steps of linear warm-up, constant or cosine annealing (Loshchilov and
+    Hutter) from η to η_min over the rest of the stage:
 
-    .. math:: \\eta_s = \\eta, \\qquad \\eta_s = \\eta_{\\min} + \\tfrac12 (\\eta - \\eta_{\\min})
-              \\bigl(1 + \\cos(\\pi s / S)\\bigr) \\quad (s = 0..S-1)
+    .. math:: \\eta_s = \\eta \\tfrac{s + 1}{W} \\ (s < W), \\qquad \\eta_s = \\eta, \\qquad
+              \\eta_s = \\eta_{\\min} + \\tfrac12 (\\eta - \\eta_{\\min})
+              \\bigl(1 + \\cos(\\pi \\tfrac{s - W}{S - W})\\bigr) \\quad (W \\le s < S)
 
     Parameters
     ----------
     cfg : FusionTrainConfig
-        ``lr``, ``lr_min`` and ``lr_schedule``.
+        ``lr``, ``lr_min``, ``lr_warmup`` and ``lr_schedule``.
     step : int
         s, the step within the stage.
     total : int
@@ -382,9 +390,12 @@ def lr_at(cfg: FusionTrainConfig, step: int, total: int) -> float:
     """
     if not 0 <= step < total:
         raise ValueError(f"lr_at: step must be in [0, total = {total}), got {step}")
+    w = min(int(cfg.lr_warmup), total)
+    if step < w:
+        return float(cfg.lr * (step + 1) / w)
     if cfg.lr_schedule == "constant":
         return float(cfg.lr)
-    return float(cfg.lr_min + 0.5 * (cfg.lr - cfg.lr_min) * (1.0 + np.cos(np.pi * step / total)))
+    return float(cfg.lr_min + 0.5 * (cfg.lr - cfg.lr_min) * (1.0 + np.cos(np.pi * (step - w) / (total - w))))
 
 
 def holdout_split(files: Sequence, n_val: int, per_class: int | None = None) -> tuple[list, list]:
@@ -832,6 +843,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--lr", type=float, default=1e-4)
     ap.add_argument("--lr-schedule", default="constant", choices=LR_SCHEDULES)
     ap.add_argument("--lr-min", type=float, default=0.0)
+    ap.add_argument("--lr-warmup", type=int, default=0, help="steps of linear warm-up per stage")
     ap.add_argument("--init-from", default=None, help="start from these weights (fine-tuning)")
     ap.add_argument("--n-val", type=int, default=0,
                     help="hold out the last N training shapes of each class for model selection")
@@ -904,7 +916,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     cfg = FusionTrainConfig(levels=a.levels, encoding=a.encoding, width=a.width, depth=a.depth, epochs=epochs,
                             batch=a.batch, lr=a.lr, weight_decay=a.weight_decay, seed=a.seed, data=a.data,
                             classes=a.classes, n_train=a.n_train, ckpt_every=a.ckpt_every, max_steps=a.max_steps,
-                            lr_schedule=a.lr_schedule, lr_min=a.lr_min, init_from=a.init_from, n_val=a.n_val,
+                            lr_schedule=a.lr_schedule, lr_min=a.lr_min, lr_warmup=a.lr_warmup, init_from=a.init_from, n_val=a.n_val,
                             per_class=a.per_class)
 
     def log(msg):
