@@ -5,7 +5,7 @@
 # next 10 + 10 held out for model selection (validation MAE after every epoch, best epoch kept),
 # 20 steps of linear warm-up, then a cosine learning-rate schedule 3e-4 -> 1e-5, tested on the same
 # 20 test shapes (never used for training or selection). Needs data/fusion/octnetfusion-64.pt
-# (tools/octnetfusion_64.sh made it).
+# (tools/octnetfusion_64.sh made it). Then the error breakdown of both networks (fusion.diagnose).
 # The dataset builder skips the shapes already in the cache (~12-30 s per new shape on one core);
 # the training resumes from $CKPT after an interruption.
 # Usage (repository root): sh tools/octnetfusion_64_v2.sh
@@ -19,3 +19,5 @@ $PY -m thesislib.fusion.train --levels 32 64 --encoding tsdf --width 8 --epochs 
     --lr 3e-4 --lr-schedule cosine --lr-min 1e-5 --lr-warmup 20 --init-from data/fusion/octnetfusion-64.pt \
     --classes chair desk --per-class 50 --n-val 10 --seed 0 --ckpt-dir "$CKPT" --no-progress \
     --out data/fusion/octnetfusion-64-v2.pt --eval-json data/results/fusion/octnetfusion-64-v2-eval.json
+$PY -m thesislib.fusion.diagnose --weights data/fusion/octnetfusion-64.pt data/fusion/octnetfusion-64-v2.pt \
+    --per-class 50 --n-val 10 --out data/results/fusion/octnetfusion-64-v2-diagnosis.json
