@@ -204,3 +204,23 @@ def test_bad_step_input():
     with pytest.raises(ValueError, match="same non-zero length"):
         optim.minibatch_sgd(noop, [np.zeros(1)], np.zeros(3), np.zeros(2), batch_size=1,
                             epochs=1)
+
+
+def test_cosine_anneal_equals_torch_cosine_annealing_lr():
+    """The schedule formula against torch's CosineAnnealingLR (an independent implementation)."""
+    import torch
+
+    from thesislib.learning.optim import cosine_anneal
+    p = torch.nn.Parameter(torch.zeros(1))
+    opt = torch.optim.SGD([p], lr=0.3)
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=7, eta_min=0.01)
+    for t in range(8):
+        assert cosine_anneal(t, 7, 0.3, 0.01) == pytest.approx(sched.get_last_lr()[0], rel=1e-12)
+        opt.step()
+        sched.step()
+    assert cosine_anneal(50, 7, 0.3, 0.01) == pytest.approx(0.01)   # stays at the end value
+    assert cosine_anneal(3.5, 7, 1.0, 0.0) == pytest.approx(0.5)    # half way: the mean
+    with pytest.raises(ValueError, match="total"):
+        cosine_anneal(1, 0, 1.0, 0.0)
+    with pytest.raises(ValueError, match="t must"):
+        cosine_anneal(-1, 5, 1.0, 0.0)

@@ -38,7 +38,6 @@ from __future__ import annotations
 import argparse
 import copy
 import json
-import math
 import os
 import sys
 import time
@@ -50,6 +49,7 @@ import torch.distributed as dist
 import torch.nn.functional as F
 
 from thesislib.atomic import save_torch, write_json
+from thesislib.learning.optim import cosine_anneal
 
 from .metrics import evaluate
 from .thesis_tables import COLUMNS
@@ -200,8 +200,7 @@ def lr_factor(schedule: dict | None, epoch: int) -> float:
         raise ValueError(f"lr_schedule: epochs must be an int >= 1, got {e_total!r}")
     if isinstance(m, bool) or not isinstance(m, (int, float)) or not 0.0 <= m <= 1.0:
         raise ValueError(f"lr_schedule: min_factor must be in [0, 1], got {m!r}")
-    t = min(int(epoch), e_total) / e_total
-    return float(m + (1.0 - m) * 0.5 * (1.0 + math.cos(math.pi * t)))
+    return cosine_anneal(int(epoch), e_total, 1.0, float(m))
 
 
 def set_epoch_lr(opt: torch.optim.Optimizer, base_lrs: list, schedule: dict | None,

@@ -40,6 +40,7 @@ from thesislib.fusion import octnetfusion as onf
 from thesislib.octree import fast
 from thesislib.octree import train as _octree_train
 from thesislib.atomic import save_torch, write_json
+from thesislib.learning.optim import cosine_anneal
 from thesislib.octree.train import batch_order
 
 from thesislib.fusion.encodings import CHANNELS, ENCODINGS
@@ -395,7 +396,7 @@ def lr_at(cfg: FusionTrainConfig, step: int, total: int) -> float:
         return float(cfg.lr * (step + 1) / w)
     if cfg.lr_schedule == "constant":
         return float(cfg.lr)
-    return float(cfg.lr_min + 0.5 * (cfg.lr - cfg.lr_min) * (1.0 + np.cos(np.pi * (step - w) / (total - w))))
+    return cosine_anneal(step - w, total - w, cfg.lr, cfg.lr_min)
 
 
 def holdout_split(files: Sequence, n_val: int, per_class: int | None = None) -> tuple[list, list]:

@@ -31,7 +31,44 @@ import numpy as np
 from thesislib._validate import check_int, check_interval, check_nonneg, check_positive
 
 __all__ = ["Optimizer", "SGD", "Momentum", "Nesterov", "Adagrad", "RMSProp", "Adam",
-           "minibatch_sgd", "SGDHistory"]
+           "minibatch_sgd", "SGDHistory", "cosine_anneal"]
+
+
+def cosine_anneal(t: float, total: float, start: float, end: float) -> float:
+    r"""Cosine annealing (Loshchilov & Hutter, 2017) from ``start`` to ``end`` over ``total``.
+
+    .. math:: \eta(t) = \eta_\text{end} + \tfrac12 (\eta_\text{start} - \eta_\text{end})
+              \Big(1 + \cos\frac{\pi \min(t, T)}{T}\Big)
+
+    The one formula behind the training scripts' schedules (per epoch in
+    :func:`thesislib.depth.train.lr_factor`, per step in :func:`thesislib.fusion.train.lr_at`);
+    a pure function of ``t``, so a resumed run uses exactly the rates of an uninterrupted one.
+
+    Parameters
+    ----------
+    t : float
+        Elapsed epochs or steps, :math:`t \ge 0`; past ``total`` the value stays ``end``.
+    total : float
+        :math:`T > 0`.
+    start, end : float
+        The values at :math:`t = 0` and :math:`t \ge T` (learning rates or factors).
+
+    Returns
+    -------
+    float
+
+    Raises
+    ------
+    ValueError
+        If ``total <= 0`` or ``t < 0``.
+
+    Thesis: §2.3.3 (Network Optimization: the learning rate is decreased during training)
+    """
+    if not total > 0:
+        raise ValueError(f"cosine_anneal: total must be > 0, got {total!r}")
+    if not t >= 0:
+        raise ValueError(f"cosine_anneal: t must be >= 0, got {t!r}")
+    return float(end + 0.5 * (start - end) * (1.0 + np.cos(np.pi * min(t, total) / total)))
 
 
 class Optimizer:
