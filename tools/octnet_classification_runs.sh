@@ -6,13 +6,13 @@
 # Results JSON go to $OUT (default data/results/octnet/equal-budget); weights to the checkpoint folder
 # $CKPT (default ~/.cache/thesislib/octnet-runs/equal-budget).
 # Usage (repository root): sh tools/octnet_classification_runs.sh [RES ...]   (default: 32)
-#        SEEDS="0 1" sh tools/octnet_classification_runs.sh 32
+#        SEEDS="0 1 2" sh tools/octnet_classification_runs.sh 32
 set -e
 PY=${PY:-.venv/bin/python}
 OUT=${OUT:-data/results/octnet/equal-budget}
 CKPT=${CKPT:-$HOME/.cache/thesislib/octnet-runs/equal-budget}
 RES=${*:-32}
-SEEDS=${SEEDS:-0 1}
+SEEDS=${SEEDS:-0 1 2}
 $PY -m thesislib.octree.modelnet build --res $RES --split train test
 for s in $SEEDS; do
   for r in $RES; do

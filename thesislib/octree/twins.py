@@ -19,7 +19,7 @@ weights scoring higher when evaluated dense than as an OctNet.
 
 Command line (after the equal-budget runs, whose weights are in the checkpoint folder)::
 
-    python -m thesislib.octree.twins --res 32 --seeds 0 1 --out data/results/octnet/equal-budget/twins-r32.json
+    python -m thesislib.octree.twins --res 32 --seeds 0 1 2 --out data/results/octnet/equal-budget/twins-r32.json
 
 Thesis: §4.4.1 (Fig. 4.17: "despite its pooled representation, OctNet performs on par with its
 DenseNet counterpart"), §4.3.1.2 (Eq. 4.6-4.7: oc2ten, ten2oc with average pooling)
