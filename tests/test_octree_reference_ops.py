@@ -48,6 +48,8 @@ def test_grid_pool_backward_numeric(o, mode):
     picks = [(rng.integers(o.n_leaves), rng.integers(o.channels)) for _ in range(8)]
     num = _numeric_grad(lambda x: R.grid_pool(o.with_data(x), mode).data, o.data, g, picks)
     np.testing.assert_allclose([grad[i, c] for i, c in picks], num, atol=1e-6)
+    # the forward's output structure may be passed instead of pooling again (as the fast path)
+    np.testing.assert_array_equal(R.grid_pool_backward(o, g, mode, out=out), grad)
 
 
 def test_grid_pool_fig_4_9_worked_case():

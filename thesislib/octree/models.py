@@ -497,7 +497,7 @@ def pretrained(name: str) -> ShapeResNet:
 
 
 def from_checkpoint(ck: dict) -> ShapeResNet:
-    """The network of a weights dict written by the trainers (``<run>.weights.pt``), in eval mode.
+    r"""The network of a weights dict written by the trainers (``<run>.weights.pt``), in eval mode.
 
     .. math:: (\text{task}, R, \text{arch}, \theta) \mapsto f_\theta
 

@@ -82,7 +82,8 @@ def grid_pool(o: GridOctree, mode: str = "max") -> GridOctree:
     return structure.with_data(pooled.astype(o.data.dtype))
 
 
-def grid_pool_backward(o: GridOctree, grad_out: np.ndarray, mode: str = "max") -> np.ndarray:
+def grid_pool_backward(o: GridOctree, grad_out: np.ndarray, mode: str = "max",
+                       out: GridOctree | None = None) -> np.ndarray:
     """Gradient of :func:`grid_pool` with respect to the input leaf data.
 
     .. math:: \\frac{\\partial L}{\\partial O^\\text{in}_m} = \\sum_{\\ell} g_\\ell \\sum_{j \\in \\{0,1\\}^3}
@@ -95,6 +96,8 @@ def grid_pool_backward(o: GridOctree, grad_out: np.ndarray, mode: str = "max") -
         The forward input.
     grad_out : ndarray, shape (n_leaves_out, C)
     mode : {"max", "avg"}
+    out : GridOctree, optional
+        The forward output (only its structure is read); without it the input is pooled again.
 
     Returns
     -------
@@ -107,10 +110,12 @@ def grid_pool_backward(o: GridOctree, grad_out: np.ndarray, mode: str = "max") -
 
     Thesis: §4.3.1.2, Eq. (4.12)
     """
-    out = grid_pool(o, mode)
+    if out is None:
+        out = grid_pool(o, mode)
     grad_out = np.asarray(grad_out)
-    if grad_out.shape != out.data.shape:
-        raise ValueError(f"grad_out: needs shape {out.data.shape}, got {grad_out.shape}")
+    want = (out.n_leaves, o.channels)
+    if grad_out.shape != want:
+        raise ValueError(f"grad_out: needs shape {want}, got {grad_out.shape}")
     src = _pool_sources(o, out)                                        # (L_out, 8)
     g = grad_out.astype(np.float64)
     grad = np.zeros((o.n_leaves, o.channels))
