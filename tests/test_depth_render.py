@@ -171,6 +171,11 @@ def test_a_killed_run_resumes_to_bit_identical_files(tmp_path):
     R.render_split(tmp_path / "b", "val", n, 16, 20, seed=2, spp=1, progress=False)
     for p in files:  # and the whole set equals an uninterrupted run
         assert p.read_bytes() == (tmp_path / "b" / "val" / p.name).read_bytes()
+    tail = R.render_split(tmp_path / "c", "val", n, 16, 20, seed=2, spp=1, progress=False, first=2)
+    assert [p.name for p in tail] == [f"{i:05d}.npz" for i in range(2, n)]  # a split-off range
+    assert sorted(q.name for q in (tmp_path / "c" / "val").iterdir()) == [p.name for p in tail]
+    for p in tail:  # renders the same files as the one run
+        assert p.read_bytes() == (tmp_path / "b" / "val" / p.name).read_bytes()
 
 
 def test_cli_and_functions_reject_bad_arguments(tmp_path):
@@ -183,6 +188,12 @@ def test_cli_and_functions_reject_bad_arguments(tmp_path):
         R.render_split(tmp_path, "val", 1, 8, 8, spp=0)
     with pytest.raises(ValueError, match="version"):
         R.render_split(tmp_path, "val", 1, 8, 8, version=7)
+    for first in (-1, 3, 1.0):
+        with pytest.raises(ValueError, match="first"):
+            R.render_split(tmp_path, "val", 3, 8, 8, first=first)
+    cmd, env = _cli(tmp_path, 2, ["--first", "2"])
+    r = subprocess.run(cmd, env=env, capture_output=True, text=True)
+    assert r.returncode == 2 and "--first must lie in [0, --n)" in r.stderr
     with pytest.raises(ValueError, match="seed"):
         R.sample_rng(-1, "train", 0)
     with pytest.raises(ValueError, match="lacks"):

@@ -690,10 +690,13 @@ def list_samples(out: str | os.PathLike, split: str) -> list[Path]:
 
 def render_split(out: str | os.PathLike, split: str, n: int, height: int, width: int, *,
                  seed: int = 0, spp: int = 4, version: int = 1, threads: int | None = 1,
-                 progress: bool = True) -> list[Path]:
-    """Render samples ``0 .. n-1`` of a split, skipping finished ones (resume).
+                 progress: bool = True, first: int = 0) -> list[Path]:
+    """Render samples ``first .. n-1`` of a split, skipping finished ones (resume).
 
-    .. math:: \\{\\text{sample}_{s,\\ell,i}\\}_{i=0}^{n-1}
+    .. math:: \\{\\text{sample}_{s,\\ell,i}\\}_{i=\\text{first}}^{n-1}
+
+    Every sample has its own random stream (:func:`sample_rng`), so disjoint index ranges can be
+    rendered by separate processes (``first``) and give the same files as one run.
 
     Parameters
     ----------
@@ -707,11 +710,13 @@ def render_split(out: str | os.PathLike, split: str, n: int, height: int, width:
         See :func:`render_sample`.
     progress : bool
         Show a tqdm progress bar.
+    first : int
+        Index of the first sample to render, ``0 <= first < n``.
 
     Returns
     -------
     list of pathlib.Path
-        The ``n`` sample files.
+        The ``n - first`` sample files.
 
     Raises
     ------
@@ -730,14 +735,16 @@ def render_split(out: str | os.PathLike, split: str, n: int, height: int, width:
         raise ValueError(f"render_split: seed must be a non-negative integer, got {seed!r}")
     if version not in GENERATOR_VERSIONS:
         raise ValueError(f"render_split: version must be one of {GENERATOR_VERSIONS}, got {version!r}")
-    paths = [sample_path(out, split, i) for i in range(n)]
-    todo = [i for i, p in enumerate(paths) if not p.is_file()]
-    bar = tqdm(total=n, initial=n - len(todo), desc=f"render {split}", unit="map",
+    if not isinstance(first, (int, np.integer)) or isinstance(first, bool) or not 0 <= first < n:
+        raise ValueError(f"render_split: first must be an integer in [0, n) = [0, {n}), got {first!r}")
+    paths = [sample_path(out, split, i) for i in range(first, n)]
+    todo = [k for k, p in enumerate(paths) if not p.is_file()]
+    bar = tqdm(total=len(paths), initial=len(paths) - len(todo), desc=f"render {split}", unit="map",
                disable=not progress, file=sys.stderr)
-    for i in todo:
-        sample = render_sample(seed, split, i, height, width, spp=spp, version=version,
+    for k in todo:
+        sample = render_sample(seed, split, first + k, height, width, spp=spp, version=version,
                                threads=threads)
-        save_sample(paths[i], sample)
+        save_sample(paths[k], sample)
         bar.update(1)
     bar.close()
     return paths
@@ -763,6 +770,8 @@ def main(argv: list[str] | None = None) -> int:
                                 description="Render synthetic depth/intensity maps (Mitsuba 3).")
     p.add_argument("--n", type=int, required=True, help="number of samples (thesis: 750 / 25)")
     p.add_argument("--size", type=int, nargs=2, metavar=("H", "W"), default=(622, 810))
+    p.add_argument("--first", type=int, default=0,
+                   help="render samples first..n-1 only (split a long run over processes)")
     p.add_argument("--split", choices=SPLITS, default="train")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", type=Path, default=None, help=f"default {default_out()}")
@@ -780,9 +789,11 @@ def main(argv: list[str] | None = None) -> int:
         p.error(f"--seed must be >= 0, got {a.seed}")
     if a.version not in GENERATOR_VERSIONS:
         p.error(f"--version must be one of {GENERATOR_VERSIONS}, got {a.version}")
+    if not 0 <= a.first < a.n:
+        p.error(f"--first must lie in [0, --n) = [0, {a.n}), got {a.first}")
     out = a.out if a.out is not None else default_out()
     render_split(out, a.split, a.n, a.size[0], a.size[1], seed=a.seed, spp=a.spp,
-                 version=a.version, threads=a.threads, progress=not a.no_progress)
+                 version=a.version, threads=a.threads, progress=not a.no_progress, first=a.first)
     return 0
 
 
