@@ -98,3 +98,60 @@ def test_derive_sample_at_the_stored_setting_reproduces_the_stored_inputs(box_sa
     assert not torch.equal(torch.as_tensor(two["inputs"][32]["tsdf"]["data"]),
                            torch.as_tensor(raw["inputs"][32]["tsdf"]["data"]))
     assert two["target"] is raw["target"]
+
+
+def _random_weights(path, seed):
+    """An untrained 16^3 -> 32^3 network (width 2) as a weights file of train.save_weights."""
+    from thesislib.fusion import octnetfusion as ONF
+    from thesislib.fusion import train as TR
+
+    torch.manual_seed(seed)
+    net = ONF.OctNetFusion((16, 32), in_channels=1, width=2, depth=2)
+    cfg = TR.FusionTrainConfig(levels=[16, 32], width=2, depth=2, epochs=[0, 0], seed=seed, data="analytic")
+    TR.save_weights(net, cfg, {"history": [], "elapsed": 0.0, "steps": 0}, path)
+    return TR.load_weights(path)
+
+
+def test_categories_weights_reach_the_network_and_a_file_of_other_weights_is_refused(box_sample, tmp_path,
+                                                                                     monkeypatch):
+    """``categories --weights W`` scores the network of W (not the shipped one) on the seen shape, records W's
+    sha256, resumes without recomputing, and refuses to resume a file computed with other (or the shipped)
+    weights."""
+    from thesislib import data as D
+
+    _, root, path, _ = box_sample
+    bl = {"per_shape": {"box_0001": {"cls": "box", "metrics": {}}},
+          "settings": {"resolutions": [32], "n_iter": 5}, "tuning": {"32": {"lambda": 1.0}}}
+    bl_path, out, unseen = tmp_path / "baselines.json", tmp_path / "cat.json", tmp_path / "unseen"
+    bl_path.write_text(json.dumps(bl))
+    built = []
+    monkeypatch.setattr(RB._ds, "build", lambda classes, *a, **k: built.append((list(classes), k["root"])) or 0)
+    w, w2 = tmp_path / "net-a.pt", tmp_path / "net-b.pt"
+    net, _ = _random_weights(w, 1), _random_weights(w2, 2)
+    threads = torch.get_num_threads()
+    try:                                                         # through the CLI, as tools/ runs it
+        assert RB.main(["categories", "--weights", str(w), "--res", "32", "--out", str(out), "--baselines",
+                        str(bl_path), "--root", str(root), "--unseen-root", str(unseen), "--classes", "bed",
+                        "--n-test", "1", "--threads", str(threads)]) == 0
+    finally:
+        torch.set_num_threads(threads)
+    assert built == [(["bed"], unseen)]
+    st = json.loads(out.read_text())
+    assert st["settings"]["weights"]["32"]["name"] == "net-a"
+    assert st["settings"]["weights"]["32"]["sha256"] == D.sha256_file(w)
+    assert "net-a.pt" in st["settings"]["note"] and "--weights" in st["settings"]["command"]
+    got = st["per_shape"]["box_0001"]["metrics"]["32|octnetfusion"]
+    s = DS.load_sample(path)
+    ref = RB.evaluate_sample(s, 32, 4, 0.02, None, ("octnetfusion",), model=net)["octnetfusion"]
+    shipped = RB.evaluate_sample(s, 32, 4, 0.02, None, ("octnetfusion",))["octnetfusion"]
+    np.testing.assert_allclose(got, ref, rtol=1e-12)
+    assert abs(got[0] - shipped[0]) > 1e-3                       # not the shipped octnetfusion-32
+    assert st["summary"]["32"]["octnetfusion"]["seen"] == [*got, 1]
+    kw = dict(classes=("bed",), n_test=1, root=root, unseen=unseen, log=lambda *_: None, resolutions=[32])
+    monkeypatch.setattr(RB, "evaluate_sample", lambda *a, **k: pytest.fail("resumed run recomputed a shape"))
+    assert RB.run_categories(bl_path, out, weights=w, **kw)["per_shape"] == st["per_shape"]
+    for other in (w2, None):
+        with pytest.raises(ValueError, match="other weights"):
+            RB.run_categories(bl_path, out, weights=other, **kw)
+    with pytest.raises(ValueError, match="resolutions: the baselines have"):
+        RB.run_categories(bl_path, out, weights=w, **{**kw, "resolutions": [64]})

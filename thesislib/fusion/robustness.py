@@ -33,9 +33,15 @@ CLI::
         [--out data/results/fusion/octnetfusion-categories.json]
     python -m thesislib.fusion.robustness derive --views 2 --dst <cache>/fusion-n2   # inputs of another setting
     python -m thesislib.fusion.robustness views-noise --weights W.pt --res 32 --trained-views 2 --out OUT.json
+    python -m thesislib.fusion.robustness categories --weights W.pt --res 64 --out OUT.json
+
+(``--weights`` evaluates a weights file of :func:`thesislib.fusion.train.save_weights` instead of the
+shipped networks, at the resolutions of ``--res``; ``--trained-views`` / ``--trained-sigma`` record its
+card's training setting.)
 
 (``tools/octnetfusion_tables.sh`` runs the first two, ``tools/octnetfusion_n2.sh`` trains and evaluates
-``octnetfusion-32-n2`` on 2 views with the last two.)
+``octnetfusion-32-n2`` on 2 views with ``derive`` and ``views-noise --weights``,
+``tools/octnetfusion_tables_v2.sh`` runs both tables for ``octnetfusion-64-v2``.)
 
 Thesis: §4.4.4.4, Tables 4.4, 4.6 and 4.8
 """
@@ -280,6 +286,40 @@ def _baselines(path) -> tuple[dict, dict, int, list[int]]:
     return bl, lam, int(bl["settings"]["n_iter"]), res
 
 
+def _resolutions(res: list[int], resolutions) -> list[int]:
+    """``resolutions`` (default ``res``), refused unless a subset of the baselines' ``res``."""
+    if resolutions is None:
+        return res
+    bad = [r for r in resolutions if int(r) not in res]
+    if bad:
+        raise ValueError(f"resolutions: the baselines have {res}, got {list(resolutions)}")
+    return [int(r) for r in resolutions]
+
+
+def _model(weights):
+    """The network of a weights file, or None for the shipped networks of ``default_name``."""
+    if weights is None:
+        return None
+    from thesislib.fusion.train import load_weights
+
+    return load_weights(weights)
+
+
+def _note(weights, info: dict) -> str:
+    """The result file's note on the networks' training setting (:data:`NOTE` for the shipped ones)."""
+    if weights is None:
+        return NOTE
+    card = next(iter(info.values()))["trained_inputs_per_card"]
+    return (f"Weights {Path(weights).name} trained at N = {card['n_views']} views, sigma = {card['sigma']} (its card) "
+            f"on ModelNet10 {' + '.join(card['classes'])}, evaluated at every setting.")
+
+
+def _command(cmd: str, weights, res: list[int]) -> str:
+    """The CLI line of a result file."""
+    extra = "" if weights is None else f" --weights {weights} --res {' '.join(map(str, res))}"
+    return f"python -m thesislib.fusion.robustness {cmd}{extra}"
+
+
 def run_views_noise(baselines="data/results/fusion/baselines.json",
                     out="data/results/fusion/octnetfusion-views-noise.json", root=None, log=print, *,
                     weights=None, resolutions: Sequence[int] | None = None,
@@ -325,24 +365,13 @@ def run_views_noise(baselines="data/results/fusion/baselines.json",
     from thesislib import data as _data
 
     bl, lam, n_iter, res = _baselines(baselines)
-    if resolutions is not None:
-        bad = [r for r in resolutions if int(r) not in res]
-        if bad:
-            raise ValueError(f"resolutions: the baselines have {res}, got {list(resolutions)}")
-        res = [int(r) for r in resolutions]
-    model = None
-    if weights is not None:
-        from thesislib.fusion.train import load_weights
-
-        model = load_weights(weights)
+    res = _resolutions(res, resolutions)
+    model = _model(weights)
     names = list(bl["per_shape"])
     tv_names = sorted(n for n, rec in bl["per_shape"].items() if any("|tvl1|" in k for k in rec["metrics"]))
     out = Path(out)
     want = {"weights": weights_info(res, weights, trained_inputs), "baselines_sha256": _data.sha256_file(baselines)}
-    note = NOTE if weights is None else (
-        f"Weights {Path(weights).name} trained at N = {want['weights'][str(res[0])]['trained_inputs_per_card']['n_views']} "
-        f"views, sigma = {want['weights'][str(res[0])]['trained_inputs_per_card']['sigma']} (its card) on ModelNet10 "
-        f"{' + '.join(want['weights'][str(res[0])]['trained_inputs_per_card']['classes'])}, evaluated at every setting.")
+    note = _note(weights, want["weights"])
     state = _load_state(out, want)
     state.setdefault("per_shape", {})
     for name in names:
@@ -377,7 +406,7 @@ def run_views_noise(baselines="data/results/fusion/baselines.json",
                              "tvl1_shapes": tv_names, "resolutions": res, "lambda": {str(r): lam[r] for r in res},
                              "n_iter": n_iter, "settings": [[n, s_] for n, s_ in _bl.settings()],
                              "classes": sorted({bl["per_shape"][n]["cls"] for n in names}),
-                             "command": "python -m thesislib.fusion.robustness views-noise",
+                             "command": _command("views-noise", weights, res),
                              "dataset": _ds.CODE_VERSION}
         state["thesis"] = THESIS
         write_json(out, state, sort_keys=True)
@@ -388,7 +417,8 @@ def run_views_noise(baselines="data/results/fusion/baselines.json",
 def run_categories(baselines="data/results/fusion/baselines.json",
                    out="data/results/fusion/octnetfusion-categories.json",
                    classes: Sequence[str] = UNSEEN_TABLE_CLASSES, n_test: int = 5, root=None, unseen=None,
-                   log=print) -> dict:
+                   log=print, *, weights=None, resolutions: Sequence[int] | None = None,
+                   trained_inputs: dict | None = None) -> dict:
     """Seen (chair, desk) against unseen ModelNet10 classes at 4 views, sigma 0.02: all three methods.
 
     .. math:: \\overline{\\mathrm{MAE}}_{R, m, g} = \\frac{1}{|T_g|} \\sum_{s \\in T_g} \\mathrm{MAE}(f_m(s), t(s)),
@@ -409,6 +439,10 @@ def run_categories(baselines="data/results/fusion/baselines.json",
     unseen : path-like, optional
         Dataset root of the unseen shapes (default :func:`unseen_root`); missing files are built.
     log : callable
+    weights, resolutions, trained_inputs
+        As :func:`run_views_noise` (a weights file instead of the shipped networks, a subset of the
+        baselines' resolutions, the card's training setting); ``trained_inputs["classes"]`` are the
+        seen classes (default :data:`TRAINED_CLASSES`).
 
     Returns
     -------
@@ -419,23 +453,27 @@ def run_categories(baselines="data/results/fusion/baselines.json",
     Raises
     ------
     ValueError
-        If a class was used in training or is unknown, or ``out`` was computed with other weights.
+        If a class was used in training or is unknown, a resolution is not one of the baselines', or
+        ``out`` was computed with other weights, baselines or unseen shapes.
 
     Thesis: §4.4.4.4, Table 4.8
     """
     from thesislib import data as _data
 
-    seen_cls = [c for c in classes if c in TRAINED_CLASSES]
+    trained_cls = tuple((trained_inputs or {}).get("classes", TRAINED_CLASSES))
+    seen_cls = [c for c in classes if c in trained_cls]
     if seen_cls:
-        raise ValueError(f"classes: {seen_cls} were used to train the shipped networks {TRAINED_CLASSES}")
+        raise ValueError(f"classes: {seen_cls} were used to train the networks {trained_cls}")
     bl, lam, n_iter, res = _baselines(baselines)
+    res = _resolutions(res, resolutions)
+    model = _model(weights)
     unseen = Path(unseen) if unseen is not None else unseen_root()
     _ds.build(list(classes), 0, n_test, res, root=unseen, progress=False, log=log)
     files = [(p, "seen") for p in (_ds.sample_path(root or _ds.default_root(), "test", rec["cls"], n)
                                    for n, rec in bl["per_shape"].items())]
     files += [(p, "unseen") for c in classes for p in _ds.list_samples(unseen, "test", [c])[:n_test]]
     out = Path(out)
-    want = {"weights": weights_info(res), "baselines_sha256": _data.sha256_file(baselines),
+    want = {"weights": weights_info(res, weights, trained_inputs), "baselines_sha256": _data.sha256_file(baselines),
             "unseen_classes": list(classes), "n_test_unseen": int(n_test)}
     state = _load_state(out, want)
     state.setdefault("per_shape", {})
@@ -446,16 +484,17 @@ def run_categories(baselines="data/results/fusion/baselines.json",
         s = _ds.load_sample(p)
         rec = {"cls": s["meta"]["cls"], "group": group, "metrics": {}}
         for r in res:
-            for m, v in evaluate_sample(s, r, 4, 0.02, lam[r], METHODS, n_iter).items():
+            for m, v in evaluate_sample(s, r, 4, 0.02, lam[r], METHODS, n_iter, model).items():
                 rec["metrics"][f"{r}|{m}"] = v
         rec["seconds"] = time.perf_counter() - t0
         state["per_shape"][p.stem] = rec
         state["summary"] = _mean_rows(state["per_shape"], lambda rec: (rec["group"], rec["cls"]))
-        state["settings"] = {**want, "note": NOTE, "baselines": str(baselines), "seen_classes": list(TRAINED_CLASSES),
+        state["settings"] = {**want, "note": _note(weights, want["weights"]), "baselines": str(baselines),
+                             "seen_classes": list(trained_cls),
                              "n_views": 4, "sigma": 0.02, "resolutions": res,
                              "lambda": {str(r): lam[r] for r in res}, "n_iter": n_iter,
                              "shapes": {g: [q.stem for q, gg in files if gg == g] for g in ("seen", "unseen")},
-                             "command": "python -m thesislib.fusion.robustness categories",
+                             "command": _command("categories", weights, res),
                              "dataset": _ds.CODE_VERSION, "unseen_cache": "<cache>/fusion-unseen"}
         state["thesis"] = THESIS
         write_json(out, state, sort_keys=True)
@@ -580,10 +619,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     sub = ap.add_subparsers(dest="cmd", required=True)
     vn = sub.add_parser("views-noise", help="Tables 4.4 and 4.6 on the shapes and inputs of baselines.json")
     vn.add_argument("--out", default="data/results/fusion/octnetfusion-views-noise.json")
-    vn.add_argument("--weights", default=None, help="a weights file instead of the shipped networks")
-    vn.add_argument("--res", type=int, nargs="+", default=None, help="a subset of the baselines' resolutions")
-    vn.add_argument("--trained-views", type=int, default=4, help="training views of --weights (its card)")
-    vn.add_argument("--trained-sigma", type=float, default=0.02, help="training noise of --weights (its card)")
     ca = sub.add_parser("categories", help="Table 4.8: seen (chair, desk) vs unseen ModelNet10 classes")
     ca.add_argument("--out", default="data/results/fusion/octnetfusion-categories.json")
     ca.add_argument("--classes", nargs="+", default=list(UNSEEN_TABLE_CLASSES))
@@ -600,6 +635,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         p.add_argument("--baselines", default="data/results/fusion/baselines.json")
         p.add_argument("--root", default=None, help="dataset root (default $THESISLIB_CACHE/fusion)")
         p.add_argument("--threads", type=int, default=1)
+        p.add_argument("--weights", default=None, help="a weights file instead of the shipped networks")
+        p.add_argument("--res", type=int, nargs="+", default=None, help="a subset of the baselines' resolutions")
+        p.add_argument("--trained-views", type=int, default=4, help="training views of --weights (its card)")
+        p.add_argument("--trained-sigma", type=float, default=0.02, help="training noise of --weights (its card)")
     a = ap.parse_args(argv)
     torch.set_num_threads(a.threads)
 
@@ -610,17 +649,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         n = derive_dataset(a.views, a.sigma, a.dst, a.n_train, a.n_test, log=log)
         print(f"wrote {n} files under {Path(a.dst) / 'fusion'}", flush=True)
         return 0
+    trained = None if a.weights is None else {"n_views": a.trained_views, "sigma": a.trained_sigma,
+                                              "classes": list(TRAINED_CLASSES)}
+    kw = dict(weights=a.weights, resolutions=a.res, trained_inputs=trained)
     if a.cmd == "views-noise":
-        trained = None if a.weights is None else {"n_views": a.trained_views, "sigma": a.trained_sigma,
-                                                  "classes": list(TRAINED_CLASSES)}
-        st = run_views_noise(a.baselines, a.out, a.root, log, weights=a.weights, resolutions=a.res,
-                             trained_inputs=trained)
-        print(json.dumps({r: {m: {k: round(v[0], 2) for k, v in s.items()} for m, s in ms.items()}
-                          for r, ms in st["summary"].items()}))
+        st = run_views_noise(a.baselines, a.out, a.root, log, **kw)
     else:
-        st = run_categories(a.baselines, a.out, a.classes, a.n_test, a.root, a.unseen_root, log)
-        print(json.dumps({r: {m: {k: round(v[0], 2) for k, v in s.items()} for m, s in ms.items()}
-                          for r, ms in st["summary"].items()}))
+        st = run_categories(a.baselines, a.out, a.classes, a.n_test, a.root, a.unseen_root, log, **kw)
+    print(json.dumps({r: {m: {k: round(v[0], 2) for k, v in s.items()} for m, s in ms.items()}
+                      for r, ms in st["summary"].items()}))
     return 0
 
 
