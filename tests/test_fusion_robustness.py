@@ -120,12 +120,12 @@ def test_categories_weights_reach_the_network_and_a_file_of_other_weights_is_ref
     from thesislib import data as D
 
     _, root, path, _ = box_sample
-    bl = {"per_shape": {"box_0001": {"cls": "box", "metrics": {}}},
-          "settings": {"resolutions": [32], "n_iter": 5}, "tuning": {"32": {"lambda": 1.0}}}
+    bl = {"per_shape": {"box_0001": {"cls": "box", "metrics": {}}},               # the sample stores 32^3 only
+          "settings": {"resolutions": [32, 64], "n_iter": 5}, "tuning": {"32": {"lambda": 1.0}, "64": {"lambda": 2.0}}}
     bl_path, out, unseen = tmp_path / "baselines.json", tmp_path / "cat.json", tmp_path / "unseen"
     bl_path.write_text(json.dumps(bl))
     built = []
-    monkeypatch.setattr(RB._ds, "build", lambda classes, *a, **k: built.append((list(classes), k["root"])) or 0)
+    monkeypatch.setattr(RB._ds, "build", lambda classes, n_train, n_test, res, **k: built.append((list(classes), list(res), k["root"])) or 0)
     w, w2 = tmp_path / "net-a.pt", tmp_path / "net-b.pt"
     net, _ = _random_weights(w, 1), _random_weights(w2, 2)
     threads = torch.get_num_threads()
@@ -135,9 +135,9 @@ def test_categories_weights_reach_the_network_and_a_file_of_other_weights_is_ref
                         "--n-test", "1", "--threads", str(threads)]) == 0
     finally:
         torch.set_num_threads(threads)
-    assert built == [(["bed"], unseen)]
+    assert built == [(["bed"], [32, 64], unseen)]          # the unseen cache keeps every resolution of the baselines
     st = json.loads(out.read_text())
-    assert st["settings"]["weights"]["32"]["name"] == "net-a"
+    assert list(st["settings"]["weights"]) == ["32"] and st["settings"]["weights"]["32"]["name"] == "net-a"
     assert st["settings"]["weights"]["32"]["sha256"] == D.sha256_file(w)
     assert "net-a.pt" in st["settings"]["note"] and "--weights" in st["settings"]["command"]
     got = st["per_shape"]["box_0001"]["metrics"]["32|octnetfusion"]
@@ -154,4 +154,4 @@ def test_categories_weights_reach_the_network_and_a_file_of_other_weights_is_ref
         with pytest.raises(ValueError, match="other weights"):
             RB.run_categories(bl_path, out, weights=other, **kw)
     with pytest.raises(ValueError, match="resolutions: the baselines have"):
-        RB.run_categories(bl_path, out, weights=w, **{**kw, "resolutions": [64]})
+        RB.run_categories(bl_path, out, weights=w, **{**kw, "resolutions": [128]})

@@ -464,11 +464,12 @@ def run_categories(baselines="data/results/fusion/baselines.json",
     seen_cls = [c for c in classes if c in trained_cls]
     if seen_cls:
         raise ValueError(f"classes: {seen_cls} were used to train the networks {trained_cls}")
-    bl, lam, n_iter, res = _baselines(baselines)
-    res = _resolutions(res, resolutions)
+    bl, lam, n_iter, bl_res = _baselines(baselines)
+    res = _resolutions(bl_res, resolutions)
     model = _model(weights)
     unseen = Path(unseen) if unseen is not None else unseen_root()
-    _ds.build(list(classes), 0, n_test, res, root=unseen, progress=False, log=log)
+    # the unseen shapes store every resolution of the baselines (as the seen ones), whichever are evaluated
+    _ds.build(list(classes), 0, n_test, bl_res, root=unseen, progress=False, log=log)
     files = [(p, "seen") for p in (_ds.sample_path(root or _ds.default_root(), "test", rec["cls"], n)
                                    for n, rec in bl["per_shape"].items())]
     files += [(p, "unseen") for c in classes for p in _ds.list_samples(unseen, "test", [c])[:n_test]]
