@@ -3,9 +3,10 @@
 # data/results/fusion/octnetfusion-64-v2-categories.json (Table 4.8): the rows of tools/octnetfusion_tables.sh
 # for the fine-tuned data/fusion/octnetfusion-64-v2.pt (card data/fusion/octnetfusion-64-v2.md; trained at
 # 4 views, sigma 0.02, ModelNet10 chair + desk) at 64^3 only, on the same shapes and inputs, with VolFus and
-# TV-L1 fused again beside it (~50 s per shape on one core for views-noise, 10 shapes; ~10 s per shape for
-# categories, 10 seen + 20 unseen). Needs the fusion dataset of tools/octnetfusion_64.sh and the unseen shapes
-# of tools/octnetfusion_tables.sh (built if missing). Both steps resume from their result files.
+# TV-L1 fused again beside it (on one core: views-noise ~20 s per TV-L1 shape, 6 s per other shape, 10 shapes;
+# categories ~3 s per shape, 10 seen + 20 unseen; 4 min in all). Needs the fusion dataset of
+# tools/octnetfusion_64.sh and the unseen shapes of tools/octnetfusion_tables.sh (built if missing).
+# Both steps resume from their result files.
 # Usage (repository root): sh tools/octnetfusion_tables_v2.sh
 set -e
 PY=${PY:-.venv/bin/python}
