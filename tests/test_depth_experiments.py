@@ -116,3 +116,14 @@ def test_restart_skips_finished_rows_and_gives_the_same_file(tiny, monkeypatch):
     strip = lambda r: {t: {k: {m: v for m, v in row.items() if m != "seconds"}  # noqa: E731
                            for k, row in r[t].items()} for t in ("3.1", "3.2")}
     assert strip(res) == strip(full)
+
+
+def test_card_counts_the_maps_a_config_names(tmp_path):
+    """The card's map counts: explicit lists by length, folder entries by their count, and
+    resolve_files picks exactly that many files."""
+    from thesislib.depth.train import resolve_files
+    _write_maps(tmp_path, "train", 3, seed=0)
+    spec = {"dir": str(tmp_path), "split": "train", "count": 2}
+    assert ex._map_count(spec) == "2 (train/, the first 2)" and len(resolve_files(spec)) == 2
+    assert ex._map_count({"dir": str(tmp_path), "split": "train"}) == "all of train/"
+    assert ex._map_count(resolve_files({"dir": str(tmp_path), "split": "train"})) == "3"

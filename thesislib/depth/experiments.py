@@ -408,6 +408,30 @@ def _degradation_label(vd) -> str:
         f"{vd.get('method', 'bicubic')}, noise-free"
 
 
+def _map_count(spec) -> str:
+    """How many maps a ``train``/``val`` entry of a config names (see :func:`thesislib.depth.train.resolve_files`).
+
+    .. math:: |\\{p_1, \\dots, p_M\\}| = M
+
+    Parameters
+    ----------
+    spec : list of str or dict
+        Explicit files, or ``{"dir": ..., "split": ..., "count": n}``.
+
+    Returns
+    -------
+    str
+        ``"M"``, or for a folder entry ``"n (<split>/, the first n)"`` / ``"all of <split>/"``.
+
+    Thesis: §3.4 (750 training and 25 validation maps)
+    """
+    if isinstance(spec, dict):
+        split = spec.get("split", "train")
+        count = spec.get("count")
+        return f"{int(count)} ({split}/, the first {int(count)})" if count is not None else f"all of {split}/"
+    return str(len(spec))
+
+
 def write_card(weights, eval_json, out_md, *, command: str, notes: str = "") -> str:
     r"""The model card of shipped weights: command, seed, data, epochs, wall time, metrics.
 
@@ -449,7 +473,7 @@ def write_card(weights, eval_json, out_md, *, command: str, notes: str = "") -> 
              f"{cfg['batch_size']}, {cfg['patches_per_map']} random {cfg['patch_size']}^2 patches "
              f"per map per epoch; degradations: {cfg.get('degradations')}",
              f"- network: {w['spec']}, scaling {w['scaling']}",
-             f"- data: {len(cfg['train'])} training maps, {len(cfg['val'])} validation maps "
+             f"- data: {_map_count(cfg['train'])} training maps, {_map_count(cfg['val'])} validation maps "
              f"(Mitsuba renders, `thesislib.depth.render`), listed in the config",
              *_card_training_lines(w, len(hist), f"lowest validation {cfg['val_metric']}"), "",
              "## Metrics (RMSE, MAE in disparity px; OL>x in %)", "",

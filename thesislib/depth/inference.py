@@ -29,6 +29,7 @@ PRETRAINED: dict[str, str] = {
     "net-x4": "weights/net-x4.pt",
     "net-x4-ft": "weights/net-x4-ft.pt",
     "net-x4-ft2": "weights/net-x4-ft2.pt",
+    "net-x4-ft3": "weights/net-x4-ft3.pt",
     "net-x2": "weights/net-x2.pt",
     "net-x2-nf": "weights/net-x2-nf.pt",
     "net-x4-nf": "weights/net-x4-nf.pt",
@@ -291,7 +292,8 @@ def pretrained(name: str = "net-x4", *, root: str | os.PathLike | None = None):
         the ×4 Net + NLHuber_7-L2 trained end to end,
         :mod:`thesislib.depth.pdnet`; ``"pdnet-x4-ft"``: the same from the stronger ``"net-x4-ft"``,
         ``"pdnet-x4-ft-k30"`` with the thesis's K = 30 iterations; ``"net-x4-ft2"``: ``"net-x4-ft"``
-        trained 20 more epochs with a cosine-decayed rate; ``"guided-x4"``: Guided Inverse Net(3), the ×4 Net with a
+        trained 20 more epochs with a cosine-decayed rate; ``"net-x4-ft3"``: ``"net-x4-ft2"`` trained on
+        the thesis's 750 renders; ``"guided-x4"``: Guided Inverse Net(3), the ×4 Net with a
         guidance network (:mod:`thesislib.depth.guided`, needs ``guide=`` in
         :func:`super_resolve`); ``"pdnet-guided-x4"``: PD-Net*, guided-x4 +
         NLHuber_7-L2 with weights from the network and the guide, needs ``guide=``; cards in
