@@ -109,9 +109,11 @@ def _card_training_lines(w: dict, epochs: int, selection: str) -> list[str]:
     """A card's "epochs run" and "wall time" lines from a checkpoint's history."""
     hist = w["history"]
     secs = sum(r.get("seconds", 0.0) for r in hist)
+    threads = int(w.get("config", {}).get("threads", 1))
     return [f"- epochs run: {epochs} ({sum(r['steps'] for r in hist)} steps); selected epoch "
             f"{w['epoch']} ({selection})",
-            f"- wall time: {secs / 60:.1f} min of training + validation (one thread, on a 2-core "
+            f"- wall time: {secs / 60:.1f} min of training + validation "
+            f"({'one thread' if threads == 1 else f'{threads} threads'}, on a 2-core "
             f"machine shared with other jobs)"]
 
 

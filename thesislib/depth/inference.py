@@ -36,6 +36,7 @@ PRETRAINED: dict[str, str] = {
     "pdnet-x4": "weights/pdnet-x4.pt",
     "pdnet-x4-ft": "weights/pdnet-x4-ft.pt",
     "pdnet-x4-ft-k30": "weights/pdnet-x4-ft-k30.pt",
+    "pdnet-x4-ft3": "weights/pdnet-x4-ft3.pt",
     "guided-x4": "weights/guided-x4.pt",
     "pdnet-guided-x4": "weights/pdnet-guided-x4.pt",
 }
@@ -293,7 +294,7 @@ def pretrained(name: str = "net-x4", *, root: str | os.PathLike | None = None):
         :mod:`thesislib.depth.pdnet`; ``"pdnet-x4-ft"``: the same from the stronger ``"net-x4-ft"``,
         ``"pdnet-x4-ft-k30"`` with the thesis's K = 30 iterations; ``"net-x4-ft2"``: ``"net-x4-ft"``
         trained 20 more epochs with a cosine-decayed rate; ``"net-x4-ft3"``: ``"net-x4-ft2"`` trained on
-        the thesis's 750 renders; ``"guided-x4"``: Guided Inverse Net(3), the ×4 Net with a
+        the thesis's 750 renders, ``"pdnet-x4-ft3"`` the PD-Net (K = 10) from it; ``"guided-x4"``: Guided Inverse Net(3), the ×4 Net with a
         guidance network (:mod:`thesislib.depth.guided`, needs ``guide=`` in
         :func:`super_resolve`); ``"pdnet-guided-x4"``: PD-Net*, guided-x4 +
         NLHuber_7-L2 with weights from the network and the guide, needs ``guide=``; cards in
