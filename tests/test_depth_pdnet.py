@@ -174,6 +174,24 @@ def test_schedule_and_stop_after_epoch_resume_exactly(tmp_path):
         pdnet.load_train_config({**_tiny_run(tmp_path, out="c"), "lr_schedule": {"name": "exp"}})
 
 
+def test_training_continues_from_a_trained_pdnet(tmp_path):
+    """init = a PD-Net checkpoint: epoch 0 is that PD-Net exactly (Net, head and lambda, sigma,
+    tau, theta), not a fresh Net + PD; another K is refused."""
+    first = pdnet.train_pdnet(_tiny_run(tmp_path, epochs=1, out="p1"), progress=False)
+    ck = tmp_path / "p1" / "best.pt"
+    cfg = {**_tiny_run(tmp_path, epochs=1, out="p2"), "init": str(ck),
+           "variational": {"lam": 1.0, "eps": 0.01, "ratio": 1.0}}  # ignored for a PD-Net init
+    start = pdnet.build_pdnet(pdnet.load_train_config(cfg))
+    saved = torch.load(ck, weights_only=False)["model"]
+    got = start.state_dict()
+    assert got.keys() == saved.keys() and all(torch.equal(got[k], saved[k]) for k in got)
+    again = pdnet.train_pdnet(cfg, progress=False)
+    assert again["history"][0]["val_MAE"] == pytest.approx(first["best"]["MAE"], rel=1e-9)
+    assert again["best"]["MAE"] <= first["best"]["MAE"]
+    with pytest.raises(ValueError, match="n_iter = 2"):
+        pdnet.build_pdnet(pdnet.load_train_config({**cfg, "n_iter": 3}))
+
+
 def test_strategy_var_keeps_the_network(tmp_path):
     cfg = _tiny_run(tmp_path, strategy="var", epochs=1, out="v")
     pdnet.train_pdnet(cfg, progress=False)

@@ -570,6 +570,10 @@ def build_pdnet(cfg: dict) -> "PDNet":
 
     .. math:: \sigma\tau L^2 = 0.99, \quad \sigma/\tau = r, \quad \text{weight head} = 0
 
+    When ``init`` is itself a trained PD-Net (a shipped name such as ``"pdnet-x4-ft3"`` or a
+    PD-Net checkpoint), training continues from it as it is: its Net, weight head and learned
+    :math:`\lambda, \sigma, \tau, \theta` (``variational`` and ``head_bias`` are not used).
+
     Parameters
     ----------
     cfg : dict
@@ -580,6 +584,11 @@ def build_pdnet(cfg: dict) -> "PDNet":
     PDNet
         With the Net's ``scaling`` and ``factor``.
 
+    Raises
+    ------
+    ValueError
+        If a PD-Net ``init`` has another K (``n_iter``) or ``sigma_c`` than the config.
+
     Thesis: §3.4.4 (the pre-trained MSRCNN(5,d,r) combined with NLHuber_7-L2)
     """
     from pathlib import Path
@@ -587,6 +596,8 @@ def build_pdnet(cfg: dict) -> "PDNet":
     from .inference import PRETRAINED, load_model, pretrained
     init = cfg["init"]
     net = pretrained(init) if init in PRETRAINED else load_model(Path(init))
+    if isinstance(net, PDNet):
+        return _continue_pdnet(net, cfg)
     v = dict(cfg["variational"])
     layer = postprocess_layer("nlhuber", 7, v, cfg["n_iter"])
     p = layer.params()
@@ -596,6 +607,18 @@ def build_pdnet(cfg: dict) -> "PDNet":
                   n=7, sigma_c=float(cfg["sigma_c"]), head_bias=cfg["head_bias"])
     model.scaling = net.scaling
     return model
+
+
+def _continue_pdnet(model: "PDNet", cfg: dict) -> "PDNet":
+    """A trained PD-Net as the start of another training run (its K and sigma_c must match)."""
+    spec = model.spec
+    for key, want in (("n_iter", cfg["n_iter"]), ("sigma_c", float(cfg["sigma_c"]))):
+        if type(want)(spec[key]) != want:
+            raise ValueError(f"build_pdnet: init {cfg['init']!r} is a PD-Net with {key} = "
+                             f"{spec[key]!r}, the config asks for {want!r}; set {key} to "
+                             f"{spec[key]!r} or start from a Net")
+    model.net.spec = dict(spec["net"])
+    return model.train()
 
 
 def _pdnet_spec(cfg: dict, net_spec: dict) -> dict:
@@ -1046,4 +1069,8 @@ def main(argv=None) -> int:
 
 if __name__ == "__main__":
     import sys
-    sys.exit(main())
+
+    # Run the CLI of the imported module, not of __main__: a PD-Net loaded from a file is a
+    # thesislib.depth.pdnet.PDNet, and isinstance() against __main__.PDNet would fail.
+    from thesislib.depth import pdnet as _module
+    sys.exit(_module.main())
