@@ -174,7 +174,7 @@ def test_schedule_and_stop_after_epoch_resume_exactly(tmp_path):
         pdnet.load_train_config({**_tiny_run(tmp_path, out="c"), "lr_schedule": {"name": "exp"}})
 
 
-def test_training_continues_from_a_trained_pdnet(tmp_path):
+def test_training_continues_from_a_trained_pdnet(tmp_path, monkeypatch):
     """init = a PD-Net checkpoint: epoch 0 is that PD-Net exactly (Net, head and lambda, sigma,
     tau, theta), not a fresh Net + PD; another K is refused."""
     first = pdnet.train_pdnet(_tiny_run(tmp_path, epochs=1, out="p1"), progress=False)
@@ -190,6 +190,19 @@ def test_training_continues_from_a_trained_pdnet(tmp_path):
     assert again["best"]["MAE"] <= first["best"]["MAE"]
     with pytest.raises(ValueError, match="n_iter = 2"):
         pdnet.build_pdnet(pdnet.load_train_config({**cfg, "n_iter": 3}))
+    # Table 3.5 and the card name the start as that PD-Net, not as an untrained Net + PD
+    assert pdnet.starts_from_pdnet(str(ck)) and not pdnet.starts_from_pdnet(str(tmp_path / "net.pt"))
+    metrics = {"RMSE": 1.0, "MAE": 0.5, "OL>1": 10.0, "OL>5": 1.0, "OL>10": 0.1}
+    monkeypatch.setattr(pdnet, "_evaluate_model",
+                        lambda m: {"noisy": {"mean": metrics}, "noise_free": {"mean": metrics}})
+    tab = pdnet.run_table_3_5([cfg], tmp_path / "t.json", progress=False)
+    assert set(tab["rows"]) == {"Start", "Both"}
+    assert tab["rows"]["Start"]["val"]["MAE"] == pytest.approx(first["best"]["MAE"], rel=1e-9)
+    assert tab["rows"]["Start"]["steps"] == 0
+    pdnet.export_pdnet(tmp_path / "p2", name="cont", out_dir=tmp_path / "w")
+    card = pdnet.write_pdnet_card(tmp_path / "w" / "cont.pt", tmp_path / "t.json", tmp_path / "c.md",
+                                  command="x")
+    assert "learned by" in card and "untrained" not in card and "| Start |" in card
 
 
 def test_strategy_var_keeps_the_network(tmp_path):

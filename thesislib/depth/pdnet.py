@@ -53,7 +53,8 @@ from thesislib.variational.unrolled import UnrolledPrimalDual
 __all__ = ["PDNet", "STRATEGIES", "set_training_strategy", "TABLE_3_3_MODELS", "postprocess_grid",
            "postprocess_layer", "run_table_3_3", "THESIS_TABLE_3_3", "THESIS_TABLE_3_5",
            "TRAIN_DEFAULTS", "load_train_config",
-           "build_pdnet", "validate_pdnet", "train_pdnet", "load_pdnet", "run_table_3_5",
+           "build_pdnet", "starts_from_pdnet", "validate_pdnet", "train_pdnet", "load_pdnet",
+           "run_table_3_5",
            "export_pdnet", "write_pdnet_card", "main"]
 
 #: The strategies of Table 3.5.
@@ -609,6 +610,21 @@ def build_pdnet(cfg: dict) -> "PDNet":
     return model
 
 
+def starts_from_pdnet(init: str) -> bool:
+    """Whether a training config's ``init`` (a shipped name or a checkpoint) is a trained PD-Net.
+
+    Thesis: §3.4.4
+    """
+    from pathlib import Path
+
+    from thesislib import data
+
+    from .inference import PRETRAINED
+    path = data.verify(PRETRAINED[init]) if init in PRETRAINED else Path(init)
+    state = torch.load(path, map_location="cpu", weights_only=False)
+    return isinstance(state, dict) and state.get("spec", {}).get("name") == "PDNet"
+
+
 def _continue_pdnet(model: "PDNet", cfg: dict) -> "PDNet":
     """A trained PD-Net as the start of another training run (its K and sigma_c must match)."""
     spec = model.spec
@@ -865,8 +881,9 @@ def run_table_3_5(configs, out_json, *, progress: bool = True) -> dict:
     For each config the selected checkpoint (``best.pt``) is evaluated on noisy Middlebury
     (Table 3.7's inputs) and on noise-free Middlebury (Table 3.6, nearest down-sampling);
     the untrained PD-Net of the first config (epoch 0: the Net + NLHuber\ :sub:`7`
-    post-processing, ``Net+PD``) is evaluated the same way.  Rows are rewritten atomically;
-    finished rows are skipped on restart.
+    post-processing, ``Net+PD``) is evaluated the same way; when that config continues a
+    trained PD-Net (:func:`starts_from_pdnet`), its epoch-0 row is that PD-Net, ``Start``.
+    Rows are rewritten atomically; finished rows are skipped on restart.
 
     Parameters
     ----------
@@ -895,8 +912,9 @@ def run_table_3_5(configs, out_json, *, progress: bool = True) -> dict:
         hist = json.loads((run / "history.json").read_text())
         res["n_iter"] = cfg["n_iter"]
         todo = []
-        if i == 0 and "Net+PD" not in res["rows"]:
-            todo.append(("Net+PD", build_pdnet(cfg).eval(), hist["history"][0], 0))
+        start = "Start" if starts_from_pdnet(cfg["init"]) else "Net+PD"  # epoch 0's model
+        if i == 0 and start not in res["rows"]:
+            todo.append((start, build_pdnet(cfg).eval(), hist["history"][0], 0))
         label = labels[cfg["strategy"]]
         if label not in res["rows"]:
             best = hist["best"]
@@ -906,9 +924,9 @@ def run_table_3_5(configs, out_json, *, progress: bool = True) -> dict:
             with torch.no_grad():
                 p = model.variational.params()
             h = hist["history"]
-            h = h[:1] if lab == "Net+PD" else h  # the untrained PD-Net: epoch 0 only
+            h = h[:1] if lab == start else h  # the untrained PD-Net / the init: epoch 0 only
             res["rows"][lab] = {
-                "strategy": None if lab == "Net+PD" else cfg["strategy"],
+                "strategy": None if lab == start else cfg["strategy"],
                 "val": {k.removeprefix("val_"): v for k, v in val.items()
                         if k.startswith("val_")} or val,
                 **ev, "best_epoch": epoch, "epochs": len(h) - 1,
@@ -981,6 +999,7 @@ def write_pdnet_card(weights, table_json, out_md, *, command: str, notes: str = 
     from .experiments import _card_training_lines, _finish_card, _schedule_text
     from .experiments import _metric_cells as fmt
     cfg, hist = w["config"], w["history"]
+    cont = "Start" in tab["rows"]  # continued from a trained PD-Net (run_table_3_5)
     labels = {"net": "Net only", "var": "Var only", "both": "Both"}
     lines = [f"# {Path(weights).stem}: PD-Net (MSRCNN(5, d, r) + NLHuber_7-L2, K = "
              f"{w['spec']['n_iter']}) x{w['spec']['factor']}", "",
@@ -991,12 +1010,15 @@ def write_pdnet_card(weights, table_json, out_md, *, command: str, notes: str = 
              f"{cfg['lr_head']}, variational {cfg['lr_var']}"
              f"{_schedule_text(cfg.get('lr_schedule'))}; batch {cfg['batch_size']} of "
              f"{cfg['patch_size']}^2 patches, {cfg['patches_per_map']} per map per epoch",
-             f"- initial variational setting: {cfg['variational']} (Table 3.3, NLHuber_7-L2 at "
-             f"K = {cfg['n_iter']}, W = 1)",
+             (f"- initial variational setting and weight head: those learned by `{cfg['init']}` "
+              f"(training continued from that PD-Net, K = {cfg['n_iter']})" if cont else
+              f"- initial variational setting: {cfg['variational']} (Table 3.3, NLHuber_7-L2 at "
+              f"K = {cfg['n_iter']}, W = 1)"),
              f"- data: the Net's training and validation maps and degradations "
              f"(`{cfg['base']}`); validation on {cfg['val_size']}^2 centre crops",
-             *_card_training_lines(w, len(hist) - 1, "lowest validation MAE; epoch 0 = the "
-                                   "untrained Net + PD"), "",
+             *_card_training_lines(w, len(hist) - 1, "lowest validation MAE; epoch 0 = "
+                                   + (f"`{cfg['init']}`" if cont else "the untrained Net + PD")),
+             "",
              "## Metrics (RMSE, MAE in disparity px; OL>x in %)", "",
              "| model | set | RMSE | MAE | OL>1 | OL>5 | OL>10 |", "|---|---|---|---|---|---|---|"]
     f = w["spec"]["factor"]
