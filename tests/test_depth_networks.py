@@ -12,6 +12,7 @@ from torch import nn
 from thesislib.depth.baselines import upsample
 
 from thesislib.depth.networks import (ESPCNN, FACTORS, MSNET, MSRCNN, RED, SRCNN, VDSRCNN,
+                                      grow_factor,
                                       bicubic, build_network, count_parameters,
                                       receptive_field)
 
@@ -178,6 +179,32 @@ def test_features_and_head_compose_to_forward():
         feat = net.features(x)
         assert feat.shape == (1, 8, 18, 18)
         torch.testing.assert_close(net(x), net.head(feat) + bicubic(x, 2))
+
+
+@pytest.mark.parametrize("cls,factor", [(MSRCNN, 8), (MSRCNN, 16), (MSNET, 8)])
+def test_grow_factor_repeats_the_last_stage(cls, factor):
+    """grow_factor: the grown trunk is the x4 trunk followed by its last stage once per new
+    doubling; the head and the residual path are the new factor's."""
+    torch.manual_seed(0)
+    net = cls(factor=4, width=6, local_mean=3) if cls is MSRCNN else cls(factor=4, width=6)
+    grown = grow_factor(net, factor)
+    assert type(grown) is cls and grown.factor == factor and grown.training
+    x = torch.rand(2, 1, 7, 9)
+    with torch.no_grad():
+        h = net.features(x)
+        for _ in range(int(math.log2(factor)) - 2):
+            h = net.stages[-1](h)
+        torch.testing.assert_close(grown.features(x), h, rtol=0, atol=0)
+        assert grown(x).shape == (2, 1, 7 * factor, 9 * factor)
+    # a copy, not shared storage
+    grown.stages[-1][0].weight.data.add_(1.0)
+    assert not torch.equal(grown.stages[-1][0].weight, net.stages[-1][0].weight)
+    with pytest.raises(ValueError, match="exceed"):
+        grow_factor(net, 4)
+    with pytest.raises(ValueError, match="x2 network"):
+        grow_factor(MSRCNN(factor=2, width=4), 4)
+    with pytest.raises(TypeError, match="MSNET or MSRCNN"):
+        grow_factor(SRCNN(factor=4), 8)
 
 
 def test_receptive_field_bounds_the_influence_of_a_pixel():

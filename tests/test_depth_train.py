@@ -277,6 +277,21 @@ def test_init_starts_from_the_given_weights(renders, tmp_path):
               progress=False)
 
 
+def test_init_of_a_smaller_factor_grows_the_network(renders, tmp_path):
+    """A x4 checkpoint starts a x8 run: its stages, then its last stage again (grow_factor)."""
+    train(_cfg(renders, tmp_path / "a", epochs=1), progress=False)
+    x4 = _weights(tmp_path / "a" / "best.pt")
+    train(_cfg(renders, tmp_path / "b", epochs=1, lr=1e-30, factor=8,
+               init=str(tmp_path / "a" / "best.pt")), progress=False)
+    got = _weights(tmp_path / "b" / "last.pt")
+    for k, v in got.items():
+        src = k.replace("stages.2.", "stages.1.")
+        torch.testing.assert_close(v, x4[src], rtol=0, atol=1e-20)
+    with pytest.raises(ValueError, match="smaller one"):  # x8 weights cannot start a x4 run
+        train(_cfg(renders, tmp_path / "c", epochs=1, init=str(tmp_path / "b" / "last.pt")),
+              progress=False)
+
+
 def test_cli_yaml(renders, tmp_path):
     import yaml
     cfg = _cfg(renders, tmp_path / "cli", epochs=1, max_steps_per_epoch=1)

@@ -48,7 +48,7 @@ from .baselines import upsample
 from .degradation import FACTORS  # the up-sampling factors of the thesis (Tables 3.6, 3.7)
 
 __all__ = ["FACTORS", "bicubic", "SRCNN", "ESPCNN", "VDSRCNN", "RED", "MSNET", "MSRCNN",
-           "NETWORKS", "build_network", "count_parameters", "receptive_field"]
+           "NETWORKS", "build_network", "grow_factor", "count_parameters", "receptive_field"]
 
 
 
@@ -450,6 +450,67 @@ class MSRCNN(_Stepwise):
 #: Constructors by name (for configs).
 NETWORKS = {"SRCNN": SRCNN, "ESPCNN": ESPCNN, "VDSRCNN": VDSRCNN, "RED": RED, "MSNET": MSNET,
             "MSRCNN": MSRCNN}
+
+
+def grow_factor(model: nn.Module, factor: int) -> nn.Module:
+    r"""A stepwise network for a larger factor, warm-started from a trained one.
+
+    MSNET and MSRCNN up-sample by 2 per stage (:math:`k = \log_2 f` stages), and every stage
+    after the first maps :math:`w` to :math:`w` channels.  The network for :math:`f' > f` keeps
+    the trained stages and repeats the last one for the new doublings:
+
+    .. math:: (C, U)_k' = (C, U)_{\min(k,\, k_0 - 1)}, \quad k = 0, \dots, \log_2 f' - 1,
+              \qquad W_{out}' = W_{out}, \quad k_0 = \log_2 f
+
+    so that it starts as "the ×f network, then its last ×2 stage once more" (a fine-tuning
+    start for the ×8/×16 networks of Table 3.7 from the ×4 one, instead of a random one).
+
+    Parameters
+    ----------
+    model : MSNET or MSRCNN
+        Trained at factor :math:`f \ge 4` (a ×2 network has no w-to-w stage to repeat).
+    factor : int
+        The new factor :math:`f' > f`, a power of two.
+
+    Returns
+    -------
+    nn.Module
+        A new network of the same class and constructor arguments at ``factor`` (train mode).
+
+    Raises
+    ------
+    TypeError
+        If ``model`` is not a stepwise network.
+    ValueError
+        If ``factor`` is not a power of two larger than the model's, or the model is ×2.
+
+    Thesis: §3.4.1, Fig. 3.6e–g (one up-sampling module per doubling); Table 3.7 (×8, ×16)
+    """
+    if not isinstance(model, _Stepwise):
+        raise TypeError(f"grow_factor: model must be MSNET or MSRCNN, got {type(model).__name__}")
+    new_factor = _check_factor(factor, "grow_factor")
+    k0 = len(model.stages)
+    if new_factor <= model.factor:
+        raise ValueError(f"grow_factor: factor must exceed the model's {model.factor}, got "
+                         f"{new_factor}")
+    if k0 < 2:
+        raise ValueError("grow_factor: a x2 network has no width-to-width stage to repeat; "
+                         "start from a x4 (or larger) network")
+    import inspect
+    kwargs = {"n": model.n, "up": model.up, "residual": model.residual, "width": model.width,
+              "local_mean": model.local_mean}
+    takes = inspect.signature(type(model)).parameters  # MSNET fixes n, up and residual
+    grown = type(model)(factor=new_factor, **{k: v for k, v in kwargs.items() if k in takes})
+    src = model.state_dict()
+    dst = grown.state_dict()
+    for key in dst:
+        if key.startswith("stages."):
+            _, k, rest = key.split(".", 2)
+            dst[key] = src[f"stages.{min(int(k), k0 - 1)}.{rest}"].clone()
+        else:
+            dst[key] = src[key].clone()
+    grown.load_state_dict(dst)
+    return grown
 
 
 def build_network(name: str, factor: int, **kwargs) -> nn.Module:

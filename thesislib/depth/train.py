@@ -27,7 +27,8 @@ Config keys (defaults in :data:`DEFAULTS`): ``model`` (``name`` and constructor 
 (kernel, noise model and weight of each input degradation), ``val_degradation``,
 ``quantize``, ``val_size``, ``val_metric``, ``threads``,
 ``max_steps_per_epoch``, ``scaling``, ``out_dir``, ``init`` (optional: a checkpoint or shipped
-weights file whose weights start the run instead of the orthogonal initialization; fine-tuning),
+weights file whose weights start the run instead of the orthogonal initialization; fine-tuning;
+a stepwise Net of a smaller factor is grown by :func:`~thesislib.depth.networks.grow_factor`),
 ``lr_schedule`` (optional: ``{"name": "cosine", "epochs": E, "min_factor": m}``, see
 :func:`lr_factor`).
 
@@ -374,17 +375,30 @@ def _validate(model, valset, scaling: DepthScaling) -> dict:
 
 
 def _load_init(model: torch.nn.Module, cfg: dict) -> None:
-    """Start from the weights of ``cfg["init"]`` (same network spec required)."""
+    """Start from the weights of ``cfg["init"]``: the same network spec, or the same one at a
+    smaller factor (MSNET/MSRCNN, grown by :func:`~thesislib.depth.networks.grow_factor`)."""
+    from .networks import build_network, grow_factor
     path = Path(os.path.expandvars(str(cfg["init"])))
     if not path.is_file():
         raise ValueError(f"train: init file {path} does not exist")
     state = torch.load(path, map_location="cpu", weights_only=False)
     if not isinstance(state, dict) or "model" not in state or "spec" not in state:
         raise ValueError(f"train: init file {path} is not a checkpoint with model and spec")
-    if dict(state["spec"]) != _model_spec(cfg):
+    have, want = dict(state["spec"]), _model_spec(cfg)
+    if have == want:
+        model.load_state_dict(state["model"])
+        return
+    same_but_factor = ({k: v for k, v in have.items() if k != "factor"}
+                       == {k: v for k, v in want.items() if k != "factor"})
+    if not (same_but_factor and have.get("name") in ("MSNET", "MSRCNN")
+            and int(have["factor"]) < int(want["factor"])):
         raise ValueError(f"train: init file {path} holds network {state['spec']}, the config "
-                         f"builds {_model_spec(cfg)}")
-    model.load_state_dict(state["model"])
+                         f"builds {want} (a different factor is allowed only for a smaller one "
+                         f"of MSNET/MSRCNN)")
+    kw = {k: v for k, v in have.items() if k not in ("name", "factor")}
+    small = build_network(have["name"], int(have["factor"]), **kw)
+    small.load_state_dict(state["model"])
+    model.load_state_dict(grow_factor(small, int(want["factor"])).state_dict())
 
 
 def _dist_info():
