@@ -22,7 +22,8 @@ from thesislib.depth.metrics import evaluate
 torch.set_num_threads(1)
 
 #: odd low-resolution sizes (h, w) and the offset of the high-resolution crop, per factor
-_LR = {2: ((271, 345), (5, 3)), 4: ((137, 171), (3, 7))}
+_LR = {2: ((271, 345), (5, 3)), 4: ((137, 171), (3, 7)), 8: ((69, 85), (1, 5)),
+       16: ((33, 43), (3, 5))}
 
 
 def _net(name):
@@ -46,7 +47,8 @@ def _moebius_right_8bit(f):
 
 
 @pytest.fixture(scope="module", params=[n for n in ("net-x2", "net-x4", "net-x2-nf", "net-x4-nf", "net-x4-ft", "pdnet-x4-ft",
-                                                  "pdnet-x4-ft-k30", "net-x4-ft2", "net-x4-ft3", "pdnet-x4-ft3")
+                                                  "pdnet-x4-ft-k30", "net-x4-ft2", "net-x4-ft3", "pdnet-x4-ft3",
+                                                  "net-x8")
                                         if n in PRETRAINED])
 def shipped(request):
     name = request.param
@@ -92,8 +94,10 @@ def test_beats_interpolation_on_an_unseen_scene(shipped):
     # Huber loss) only just (0.449 vs 0.451 px on this map): it is the Table 3.7 network
     _, _, base, mae = out["bicubic, noise-free"]
     assert mae < {"net-x2": 1.0}.get(name, 0.95) * base["bicubic"], (name, mae, base)
+    # noisy: at most half of bilinear's error at x2/x4; the margin widens with the factor as in
+    # the thesis's Table 3.7 (Net / Bilinear MAE 0.26 at x4, 0.36 at x8, 0.52 at x16)
     _, _, base, mae = out["bicubic, noisy"]
-    assert mae < 0.5 * base["bilinear"], (name, mae, base)
+    assert mae < {8: 0.7, 16: 0.85}.get(f, 0.5) * base["bilinear"], (name, mae, base)
 
 
 def test_other_units_are_mapped_and_beat_bicubic(shipped):

@@ -30,6 +30,7 @@ PRETRAINED: dict[str, str] = {
     "net-x4-ft": "weights/net-x4-ft.pt",
     "net-x4-ft2": "weights/net-x4-ft2.pt",
     "net-x4-ft3": "weights/net-x4-ft3.pt",
+    "net-x8": "weights/net-x8.pt",
     "net-x2": "weights/net-x2.pt",
     "net-x2-nf": "weights/net-x2-nf.pt",
     "net-x4-nf": "weights/net-x4-nf.pt",
@@ -294,7 +295,8 @@ def pretrained(name: str = "net-x4", *, root: str | os.PathLike | None = None):
         :mod:`thesislib.depth.pdnet`; ``"pdnet-x4-ft"``: the same from the stronger ``"net-x4-ft"``,
         ``"pdnet-x4-ft-k30"`` with the thesis's K = 30 iterations; ``"net-x4-ft2"``: ``"net-x4-ft"``
         trained 20 more epochs with a cosine-decayed rate; ``"net-x4-ft3"``: ``"net-x4-ft2"`` trained on
-        the thesis's 750 renders, ``"pdnet-x4-ft3"`` the PD-Net (K = 10) from it; ``"guided-x4"``: Guided Inverse Net(3), the ×4 Net with a
+        the thesis's 750 renders, ``"pdnet-x4-ft3"`` the PD-Net (K = 10) from it; ``"net-x8"``:
+        ``"net-x4-ft3"`` grown to ×8 and fine-tuned (Table 3.7's ×8 column); ``"guided-x4"``: Guided Inverse Net(3), the ×4 Net with a
         guidance network (:mod:`thesislib.depth.guided`, needs ``guide=`` in
         :func:`super_resolve`); ``"pdnet-guided-x4"``: PD-Net*, guided-x4 +
         NLHuber_7-L2 with weights from the network and the guide, needs ``guide=``; cards in
