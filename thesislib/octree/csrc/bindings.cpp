@@ -25,10 +25,17 @@ PYBIND11_MODULE(TORCH_EXTENSION_NAME, m) {
   m.def("batch_norm_backward", &octree::batch_norm_backward, "gradients of batch_norm_forward: x (None unless need_x), weight, bias");
   m.def("set_wide_kernels", &octree::set_wide_kernels, "enable/disable the AVX-512 contractions (returns the old setting)");
   m.def("conv_kernel", &octree::conv_kernel, "name of the contraction conv3x3x3 uses for (C_in, C_out, dtype)");
-  m.def("oc2col", &octree::oc2col, "column matrix [n_leaves, 27 C] of Eq. (4.10)");
-  m.def("conv3x3x3", &octree::conv3x3x3, "octree convolution, Eq. (4.10)");
-  m.def("conv3x3x3_gemm", &octree::conv3x3x3_gemm, "octree convolution as oc2col + GEMM (the oracle of the fused kernel)");
+  m.def("voxel_table", &octree::voxel_table,
+        "[slot, rows]: per tree its index into rows / 512 (-1: unsplit), per split tree the data row of each of its 512 voxels");
+  const auto no_table = [] { return pybind11::arg("table") = std::vector<at::Tensor>{}; };
+  m.def("oc2col", &octree::oc2col, "column matrix [n_leaves, 27 C] of Eq. (4.10)", pybind11::arg("trees"),
+        pybind11::arg("prefix"), pybind11::arg("data"), pybind11::arg("grid"), no_table());
+  m.def("conv3x3x3", &octree::conv3x3x3, "octree convolution, Eq. (4.10)", pybind11::arg("trees"), pybind11::arg("prefix"),
+        pybind11::arg("data"), pybind11::arg("grid"), pybind11::arg("weight"), pybind11::arg("bias"), no_table());
+  m.def("conv3x3x3_gemm", &octree::conv3x3x3_gemm, "octree convolution as oc2col + GEMM (the oracle of the fused kernel)",
+        pybind11::arg("trees"), pybind11::arg("prefix"), pybind11::arg("data"), pybind11::arg("grid"), pybind11::arg("weight"),
+        pybind11::arg("bias"), no_table());
   m.def("conv3x3x3_backward", &octree::conv3x3x3_backward, "gradients of conv3x3x3 (data, weight, bias); None where not needed",
         pybind11::arg("trees"), pybind11::arg("prefix"), pybind11::arg("data"), pybind11::arg("grid"), pybind11::arg("weight"),
-        pybind11::arg("grad_out"), pybind11::arg("need_data") = true, pybind11::arg("need_weight") = true);
+        pybind11::arg("grad_out"), pybind11::arg("need_data") = true, pybind11::arg("need_weight") = true, no_table());
 }

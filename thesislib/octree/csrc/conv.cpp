@@ -42,23 +42,27 @@ namespace octree {
 
 namespace {
 
-// Voxel -> leaf-row lookup table for the split trees (unsplit trees are a single leaf).
+// Voxel -> leaf-row lookup table for the split trees (unsplit trees are a single leaf): built
+// here, or handed in by the caller (voxel_table, cached per octree by thesislib.octree.fast), so
+// that the convolutions of one structure (the layers of a stage, forward and backward) build it once.
 struct VoxelTable {
-  std::vector<int32_t> slot;   // per tree: index into rows / 512, or -1 if the tree is one leaf
-  std::vector<int32_t> rows;   // [n_split * 512] global leaf row of each local voxel (d*64 + h*8 + w)
+  std::vector<int32_t> own_slot, own_rows;   // the table built here (empty when handed in)
+  const int32_t* slot = nullptr;  // per tree: index into rows / 512, or -1 if the tree is one leaf
+  const int32_t* rows = nullptr;  // [n_split * 512] global leaf row of each local voxel (d*64 + h*8 + w)
 };
 
-inline VoxelTable build_voxel_table(const int32_t* trees, const int32_t* prefix, int64_t nb) {
-  VoxelTable T;
-  T.slot.assign(nb, -1);
+// Fills slot[nb] and returns the number of split trees.
+inline int32_t table_slots(const int32_t* trees, int64_t nb, int32_t* slot) {
   int32_t n = 0;
-  for (int64_t t = 0; t < nb; ++t)
-    if (isset(trees + 4 * t, 0)) T.slot[t] = n++;
-  T.rows.resize(static_cast<size_t>(n) * 512);
+  for (int64_t t = 0; t < nb; ++t) slot[t] = isset(trees + 4 * t, 0) ? n++ : -1;
+  return n;
+}
+
+inline void table_rows(const int32_t* trees, const int32_t* prefix, int64_t nb, const int32_t* slot, int32_t* rows) {
   at::parallel_for(0, nb, 256, [&](int64_t b0, int64_t b1) {
     for (int64_t t = b0; t < b1; ++t) {
-      if (T.slot[t] < 0) continue;
-      int32_t* r = T.rows.data() + static_cast<int64_t>(T.slot[t]) * 512;
+      if (slot[t] < 0) continue;
+      int32_t* r = rows + static_cast<int64_t>(slot[t]) * 512;
       const int32_t p = prefix[t];
       for_each_leaf(trees + 4 * t, [&](int, int di, int d, int h, int w, int s) {
         for (int dd = 0; dd < s; ++dd)
@@ -67,7 +71,37 @@ inline VoxelTable build_voxel_table(const int32_t* trees, const int32_t* prefix,
       });
     }
   });
-  return T;
+}
+
+// The table of the kernels: table = {} builds it; else table = voxel_table(trees, prefix, grid),
+// checked for its shapes and its slots (so that a table of another structure cannot make a kernel
+// read out of bounds; its rows are the caller's promise).
+inline void make_table(const int32_t* trees, const int32_t* prefix, int64_t nb, const std::vector<at::Tensor>& table,
+                       VoxelTable& T) {
+  if (table.empty()) {
+    T.own_slot.resize(nb);
+    const int32_t n = table_slots(trees, nb, T.own_slot.data());
+    T.own_rows.resize(static_cast<size_t>(n) * 512);
+    table_rows(trees, prefix, nb, T.own_slot.data(), T.own_rows.data());
+    T.slot = T.own_slot.data();
+    T.rows = T.own_rows.data();
+    return;
+  }
+  TORCH_CHECK_VALUE(table.size() == 2, "voxel table: needs [slot, rows], got ", table.size(), " tensors");
+  const at::Tensor &slot = table[0], &rows = table[1];
+  for (const auto* x : {&slot, &rows})
+    TORCH_CHECK_VALUE(x->device().is_cpu() && x->scalar_type() == at::kInt && x->is_contiguous() && x->dim() == 1,
+                      "voxel table: slot and rows must be contiguous 1-D int32 CPU tensors");
+  TORCH_CHECK_VALUE(slot.numel() == nb, "voxel table: slot has ", slot.numel(), " entries for ", nb, " trees");
+  const int32_t* sp = slot.data_ptr<int32_t>();
+  int32_t n = 0;
+  for (int64_t t = 0; t < nb; ++t)
+    TORCH_CHECK_VALUE(sp[t] == (isset(trees + 4 * t, 0) ? n++ : -1), "voxel table: slot ", t,
+                      " does not match the trees (a table of another octree?)");
+  TORCH_CHECK_VALUE(rows.numel() == static_cast<int64_t>(n) * 512, "voxel table: rows has ", rows.numel(),
+                    " entries for ", n, " split trees");
+  T.slot = sp;
+  T.rows = rows.data_ptr<int32_t>();
 }
 
 // The input of a kernel: structure, data and the voxel -> leaf table of its split trees.
@@ -81,14 +115,20 @@ struct View {
   VoxelTable table;
   std::vector<scalar_t> zero;  // a zero row of C channels (the padding outside the grid)
   bool sums = false;           // columns of sums over the shifted cells instead of averages
+  View() = default;
+  View(const View&) = delete;  // table may point into its own vectors
 };
 
 template <typename scalar_t>
-View<scalar_t> make_view(const at::Tensor& trees, const at::Tensor& prefix, const at::Tensor& data, const Grid& G) {
-  const int32_t* t = trees.data_ptr<int32_t>();
-  const int32_t* p = prefix.data_ptr<int32_t>();
-  return {t, p, data.data_ptr<scalar_t>(), G, data.size(1), build_voxel_table(t, p, G.blocks()),
-          std::vector<scalar_t>(std::max<int64_t>(data.size(1), 1), scalar_t(0))};
+void init_view(View<scalar_t>& V, const at::Tensor& trees, const at::Tensor& prefix, const at::Tensor& data,
+               const Grid& G, const std::vector<at::Tensor>& table) {
+  V.trees = trees.data_ptr<int32_t>();
+  V.prefix = prefix.data_ptr<int32_t>();
+  V.data = data.data_ptr<scalar_t>();
+  V.G = G;
+  V.C = data.size(1);
+  make_table(V.trees, V.prefix, G.blocks(), table, V.table);
+  V.zero.assign(std::max<int64_t>(data.size(1), 1), scalar_t(0));
 }
 
 // ------------------------------------------------------------------------------- 256-bit vectors
@@ -221,7 +261,7 @@ void find_neighbours(const View<T>& V, int64_t t, Neighbours<T>& N) {
     const bool inside = nd >= 0 && nh >= 0 && nw >= 0 && nd < V.G.d && nh < V.G.h && nw < V.G.w;
     const int64_t tn = inside ? V.G.idx(gn, nd, nh, nw) : -1;
     const int32_t slot = inside ? V.table.slot[tn] : -1;
-    N.rows[e] = slot >= 0 ? V.table.rows.data() + static_cast<int64_t>(slot) * 512 : kNone;
+    N.rows[e] = slot >= 0 ? V.table.rows + static_cast<int64_t>(slot) * 512 : kNone;
     N.base[e] = slot >= 0 ? V.data : (inside ? V.data + static_cast<int64_t>(V.prefix[tn]) * V.C : V.zero.data());
     N.any_split |= slot >= 0 && e != 13;
   }
@@ -991,13 +1031,26 @@ std::string conv_kernel(int64_t C, int64_t Co, const std::string& dtype) {
   return names[dtype == "float64" ? choose_kernel<double>(C, Co) : choose_kernel<float>(C, Co)];
 }
 
-at::Tensor oc2col(const at::Tensor& trees, const at::Tensor& prefix, const at::Tensor& data, std::vector<int64_t> grid) {
+std::vector<at::Tensor> voxel_table(const at::Tensor& trees, const at::Tensor& prefix, std::vector<int64_t> grid) {
+  Grid G = check_structure(trees, prefix, grid, "voxel_table");
+  const int64_t nb = G.blocks();
+  const int32_t* t = trees.data_ptr<int32_t>();
+  auto slot = at::empty({nb}, trees.options());
+  const int32_t n = table_slots(t, nb, slot.data_ptr<int32_t>());
+  auto rows = at::empty({static_cast<int64_t>(n) * 512}, trees.options());
+  table_rows(t, prefix.data_ptr<int32_t>(), nb, slot.data_ptr<int32_t>(), rows.data_ptr<int32_t>());
+  return {slot, rows};
+}
+
+at::Tensor oc2col(const at::Tensor& trees, const at::Tensor& prefix, const at::Tensor& data, std::vector<int64_t> grid,
+                  const std::vector<at::Tensor>& table) {
   Grid G = check_structure(trees, prefix, grid, "oc2col");
   check_data(trees, prefix, data, "oc2col");
   const int64_t C = data.size(1);
   auto col = at::empty({data.size(0), 27 * C}, data.options());
   AT_DISPATCH_FLOATING_TYPES(data.scalar_type(), "oc2col", [&] {
-    const View<scalar_t> V = make_view<scalar_t>(trees, prefix, data, G);
+    View<scalar_t> V;
+    init_view(V, trees, prefix, data, G, table);
     scalar_t* cp = col.data_ptr<scalar_t>();
     const auto bounds = balanced_bounds(V.prefix, G.blocks(), data.size(0), 4 * at::get_num_threads());
     at::parallel_for(0, static_cast<int64_t>(bounds.size()) - 1, 1, [&](int64_t p0, int64_t p1) {
@@ -1013,7 +1066,7 @@ namespace {
 // The fused forward; sums: every output is the sum over its cell instead of the average (Eq. 4.10
 // times |Q_i|, the adjoint's form: conv3x3x3_backward's input gradient).
 at::Tensor conv_fused(const at::Tensor& trees, const at::Tensor& prefix, const at::Tensor& data, const Grid& G,
-                      const at::Tensor& weight, const at::Tensor& bias, bool sums) {
+                      const at::Tensor& weight, const at::Tensor& bias, bool sums, const std::vector<at::Tensor>& table) {
   const int64_t Co = weight.size(0), L = data.size(0);
   auto out = at::empty({L, Co}, data.options());
   const int64_t C = data.size(1);
@@ -1027,7 +1080,8 @@ at::Tensor conv_fused(const at::Tensor& trees, const at::Tensor& prefix, const a
       wp = w.view({27 * C, Co / kLanes<scalar_t>, kLanes<scalar_t>}).permute({1, 0, 2}).contiguous();
     const Weights<scalar_t> Wt{w.data_ptr<scalar_t>(), kernel == kPairs ? w2.data_ptr<scalar_t>() : nullptr,
                                wp.defined() ? wp.data_ptr<scalar_t>() : nullptr, bias.data_ptr<scalar_t>(), C, Co, kernel};
-    View<scalar_t> V = make_view<scalar_t>(trees, prefix, data, G);
+    View<scalar_t> V;
+    init_view(V, trees, prefix, data, G, table);
     V.sums = sums;
     const auto bounds = balanced_bounds(V.prefix, G.blocks(), L, 4 * at::get_num_threads());
     at::parallel_for(0, static_cast<int64_t>(bounds.size()) - 1, 1, [&](int64_t p0, int64_t p1) {
@@ -1068,19 +1122,21 @@ at::Tensor per_volume(const at::Tensor& trees, const at::Tensor& prefix, const G
 }  // namespace
 
 at::Tensor conv3x3x3(const at::Tensor& trees, const at::Tensor& prefix, const at::Tensor& data, std::vector<int64_t> grid,
-                     const at::Tensor& weight, const at::Tensor& bias) {
+                     const at::Tensor& weight, const at::Tensor& bias, const std::vector<at::Tensor>& table) {
   Grid G = check_conv(trees, prefix, data, grid, weight, bias, "conv3x3x3");
-  return conv_fused(trees, prefix, data, G, weight, bias, false);
+  return conv_fused(trees, prefix, data, G, weight, bias, false, table);
 }
 
 at::Tensor conv3x3x3_gemm(const at::Tensor& trees, const at::Tensor& prefix, const at::Tensor& data,
-                          std::vector<int64_t> grid, const at::Tensor& weight, const at::Tensor& bias) {
+                          std::vector<int64_t> grid, const at::Tensor& weight, const at::Tensor& bias,
+                          const std::vector<at::Tensor>& table) {
   Grid G = check_conv(trees, prefix, data, grid, weight, bias, "conv3x3x3_gemm");
   const int64_t C = data.size(1), Co = weight.size(0), L = data.size(0);
   auto out = at::empty({L, Co}, data.options());
   auto wt = weight.permute({0, 2, 3, 4, 1}).reshape({Co, 27 * C}).t();
   AT_DISPATCH_FLOATING_TYPES(data.scalar_type(), "conv3x3x3_gemm", [&] {
-    const View<scalar_t> V = make_view<scalar_t>(trees, prefix, data, G);
+    View<scalar_t> V;
+    init_view(V, trees, prefix, data, G, table);
     const auto b2 = bias.unsqueeze(0);
     for_column_pieces(V, L, data.options(), [&](const at::Tensor& c, int64_t r0, int64_t r1) {
       auto o = out.narrow(0, r0, r1 - r0);
@@ -1092,7 +1148,8 @@ at::Tensor conv3x3x3_gemm(const at::Tensor& trees, const at::Tensor& prefix, con
 
 std::vector<at::Tensor> conv3x3x3_backward(const at::Tensor& trees, const at::Tensor& prefix, const at::Tensor& data,
                                            std::vector<int64_t> grid, const at::Tensor& weight,
-                                           const at::Tensor& grad_out, bool need_data, bool need_weight) {
+                                           const at::Tensor& grad_out, bool need_data, bool need_weight,
+                                           const std::vector<at::Tensor>& table) {
   Grid G = check_structure(trees, prefix, grid, "conv3x3x3_backward");
   check_data(trees, prefix, data, "conv3x3x3_backward");
   check_weight(weight, data, "conv3x3x3_backward");
@@ -1100,13 +1157,16 @@ std::vector<at::Tensor> conv3x3x3_backward(const at::Tensor& trees, const at::Te
   const int64_t C = data.size(1), Co = weight.size(0), L = data.size(0);
   TORCH_CHECK_VALUE(grad_out.size(1) == Co && grad_out.scalar_type() == data.scalar_type(),
               "conv3x3x3_backward: grad_out must be [n_leaves, ", Co, "] of data's dtype, got ", grad_out.sizes());
+  // one voxel table for both passes (built here unless handed in)
+  const std::vector<at::Tensor> tab = table.empty() && need_weight && need_data ? voxel_table(trees, prefix, grid) : table;
   // grad weight = col^T grad_out, accumulated tree by tree without writing col (wgrad_trees); one
   // accumulator per parallel chunk, summed in chunk order (deterministic for a thread count)
   at::Tensor gw;
   if (need_weight) {
     gw = at::zeros({27 * C, Co}, data.options());
     AT_DISPATCH_FLOATING_TYPES(data.scalar_type(), "conv3x3x3_backward", [&] {
-      const View<scalar_t> V = make_view<scalar_t>(trees, prefix, data, G);
+      View<scalar_t> V;
+      init_view(V, trees, prefix, data, G, tab);
       const auto bounds = balanced_bounds(V.prefix, G.blocks(), L, 4 * at::get_num_threads());
       const int64_t n_pieces = static_cast<int64_t>(bounds.size()) - 1;
       std::vector<at::Tensor> partial(std::max<int64_t>(n_pieces, 0));
@@ -1133,7 +1193,7 @@ std::vector<at::Tensor> conv3x3x3_backward(const at::Tensor& trees, const at::Te
   if (need_data) {
     auto wflip = weight.flip({2, 3, 4}).transpose(0, 1).contiguous();
     auto zero = at::zeros({C}, data.options());
-    gdata = conv_fused(trees, prefix, per_volume(trees, prefix, G, grad_out), G, wflip, zero, true);
+    gdata = conv_fused(trees, prefix, per_volume(trees, prefix, G, grad_out), G, wflip, zero, true, tab);
   }
   return {gdata, gw, gb};
 }

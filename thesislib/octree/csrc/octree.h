@@ -177,16 +177,19 @@ std::vector<at::Tensor> batch_norm_backward(const at::Tensor& trees, const at::T
                                             const at::Tensor& x, const at::Tensor& grad_y, const at::Tensor& mean,
                                             const at::Tensor& invstd, const at::Tensor& weight, bool need_x);
 
-// conv.cpp
+// conv.cpp (table: {} or voxel_table(trees, prefix, grid), the voxel -> leaf-row table of the split trees)
 bool set_wide_kernels(bool on);
 std::string conv_kernel(int64_t C, int64_t Co, const std::string& dtype);
-at::Tensor oc2col(const at::Tensor& trees, const at::Tensor& prefix, const at::Tensor& data, std::vector<int64_t> grid);
+std::vector<at::Tensor> voxel_table(const at::Tensor& trees, const at::Tensor& prefix, std::vector<int64_t> grid);
+at::Tensor oc2col(const at::Tensor& trees, const at::Tensor& prefix, const at::Tensor& data, std::vector<int64_t> grid,
+                  const std::vector<at::Tensor>& table = {});
 at::Tensor conv3x3x3(const at::Tensor& trees, const at::Tensor& prefix, const at::Tensor& data, std::vector<int64_t> grid,
-                     const at::Tensor& weight, const at::Tensor& bias);
+                     const at::Tensor& weight, const at::Tensor& bias, const std::vector<at::Tensor>& table = {});
 at::Tensor conv3x3x3_gemm(const at::Tensor& trees, const at::Tensor& prefix, const at::Tensor& data, std::vector<int64_t> grid,
-                          const at::Tensor& weight, const at::Tensor& bias);
+                          const at::Tensor& weight, const at::Tensor& bias, const std::vector<at::Tensor>& table = {});
 std::vector<at::Tensor> conv3x3x3_backward(const at::Tensor& trees, const at::Tensor& prefix, const at::Tensor& data,
                                            std::vector<int64_t> grid, const at::Tensor& weight, const at::Tensor& grad_out,
-                                           bool need_data = true, bool need_weight = true);
+                                           bool need_data = true, bool need_weight = true,
+                                           const std::vector<at::Tensor>& table = {});
 
 }  // namespace octree

@@ -11,6 +11,55 @@ from thesislib.octree.fast._extension import _ext
 from thesislib.octree.fast.container import GridOctree, _check_cpu, _check_data_tensor, _check_octree, _dense_input, _make
 
 
+#: Attribute of a ``trees`` tensor that caches its voxel table (see :func:`voxel_table`).
+_TABLE_ATTR = "_thesislib_voxel_table"
+
+
+def voxel_table(o: GridOctree) -> list[torch.Tensor]:
+    """The voxel -> leaf-row table of ``o``'s split trees, built once per structure.
+
+    .. math:: \\mathrm{slot}_t = \\#\\{t' < t : t' \\text{ split}\\} \\ (-1 \\text{ if } t
+              \\text{ is one leaf}), \\qquad \\mathrm{rows}[512\\,\\mathrm{slot}_t + 64 d + 8 h + w]
+              = p_t + \\mathrm{data\\_idx}_t(d, h, w)
+
+    with :math:`p_t` the tree's ``prefix_leafs`` entry and data_idx Eq. (4.3) of the deepest
+    cell holding local voxel (d, h, w). Every convolution kernel gathers its 10³ patches through
+    this table; the layers of a network stage share one structure (the same ``trees`` tensor), so
+    the table is cached on ``o.trees`` and reused by every forward and backward convolution on
+    it. The cache entry is keyed by the ``prefix_leafs`` tensor and the version counters of both
+    tensors, so an in-place change of either through torch (or another ``prefix_leafs``) builds a
+    new table; changes that bypass torch's version counter (writing through a NumPy view) are not
+    seen.
+
+    Parameters
+    ----------
+    o : GridOctree
+
+    Returns
+    -------
+    list of Tensor
+        ``[slot, rows]``, int32, shapes (n_blocks,) and (512 n_split,).
+
+    Thesis: §4.3.1.1, Eq. (4.3) (the data index); §4.3.1.2, Fig. 4.8 (the neighbourhood a
+    convolution reads)
+    """
+    _check_octree(o)
+    t, p = o.trees, o.prefix_leafs
+    key = (t._version, p._version)
+    cached = getattr(t, _TABLE_ATTR, None)
+    if cached is not None and cached[0] is p and cached[1] == key:
+        return cached[2]
+    table = list(_ext.voxel_table(t, p, list(o.grid)))
+    setattr(t, _TABLE_ATTR, (p, key, table))
+    return table
+
+
+def _table(o: GridOctree) -> dict:
+    """``table=`` for an extension call: the cached voxel table, if the extension in use takes one
+    (``benchmarks/`` swap in older builds, which do not)."""
+    return {"table": voxel_table(o)} if hasattr(_ext, "voxel_table") else {}
+
+
 def _check_conv_args(o: GridOctree, weight, bias) -> None:
     _check_octree(o)
     _check_cpu(weight, "weight")
@@ -73,7 +122,7 @@ def conv3x3x3(o: GridOctree, weight: torch.Tensor, bias: torch.Tensor | None = N
     _check_conv_args(o, weight, bias)
     w = weight.detach().contiguous()
     b = torch.zeros(w.shape[0], dtype=w.dtype) if bias is None else bias.detach().to(w.dtype).contiguous()
-    out = _ext.conv3x3x3(o.trees, o.prefix_leafs, o.data.detach(), list(o.grid), w, b)
+    out = _ext.conv3x3x3(o.trees, o.prefix_leafs, o.data.detach(), list(o.grid), w, b, **_table(o))
     return _make(o.trees, o.prefix_leafs, out, o.grid)
 
 
@@ -120,7 +169,8 @@ def conv3x3x3_backward(o: GridOctree, weight: torch.Tensor, grad_out: torch.Tens
     _check_conv_args(o, weight, None)
     g = _dense_input(grad_out, "grad_out")
     gd, gw, gb = _ext.conv3x3x3_backward(o.trees, o.prefix_leafs, o.data.detach(), list(o.grid),
-                                         weight.detach().contiguous(), g, bool(need_data), bool(need_weight))
+                                         weight.detach().contiguous(), g, bool(need_data), bool(need_weight),
+                                         **_table(o))
     return gd, gw, gb
 
 
@@ -143,4 +193,4 @@ def oc2col(o: GridOctree) -> torch.Tensor:
     Thesis: §4.3.1.2, Eq. (4.10), Fig. 4.8
     """
     _check_octree(o)
-    return _ext.oc2col(o.trees, o.prefix_leafs, o.data.detach(), list(o.grid))
+    return _ext.oc2col(o.trees, o.prefix_leafs, o.data.detach(), list(o.grid), **_table(o))
