@@ -59,32 +59,6 @@ def baseline_extension(rev: str):
                                   build_directory=str(out), verbose=False), sha
 
 
-def extension_file(path, label: str):
-    """Load an extension ``.so`` built earlier (e.g. a copy of ``build/octree_ext/thesislib_octree_ext.so``
-    kept before rebuilding), beside the current one; returns ``(module, label)`` as :func:`baseline_extension`.
-
-    The module keeps the name it was built with (its ``PyInit_`` symbol), but is not entered in
-    ``sys.modules``, so the current extension of that name stays the one ``thesislib`` uses.
-    """
-    import importlib.machinery
-    import importlib.util
-
-    path = Path(path).resolve()
-    if not path.is_file():
-        raise FileNotFoundError(f"--baseline-so: no such file {path}")
-    name = path.name.split(".")[0]
-    for stem in (name, build.EXT_NAME):
-        loader = importlib.machinery.ExtensionFileLoader(stem, str(path))
-        spec = importlib.util.spec_from_file_location(stem, str(path), loader=loader)
-        try:
-            module = importlib.util.module_from_spec(spec)
-        except ImportError:  # no PyInit_<stem>: try the extension's own name
-            continue
-        loader.exec_module(module)
-        return module, label
-    raise ImportError(f"--baseline-so: {path} is not a build of the OctNet extension")
-
-
 def record_layers(resolution: int, batch: int, seed: int = 0) -> list[dict]:
     """Inputs, weights and output gradients of every octree conv of one training step."""
     occ = np.stack([bench.occupancy(bench.MESHES[i % len(bench.MESHES)], resolution) for i in range(batch)])

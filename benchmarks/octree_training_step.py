@@ -12,9 +12,7 @@ The timed steps are interleaved (OctNet, dense, OctNet, dense, ...), so a load t
 during the run hits both alike. ``--baseline REV`` also times the OctNet with the octree
 convolution of the C++ extension as it was at git revision ``REV`` (compiled beside the current
 one, see ``benchmarks/octree_conv.py``; the rest of the step is today's code), interleaved too, so
-the speed-up of a conv change is measured in the same run as the ratios. ``--baseline-so PATH:REV``
-does the same with an extension built earlier (a copy of ``build/octree_ext/thesislib_octree_ext.so``
-kept before rebuilding: no second compile).
+the speed-up of a conv change is measured in the same run as the ratios.
 
 Targets (issue 12): ≥ 8× faster at 64³, ≥ 15× at 128³, ≤ 1/4 of the dense peak memory.
 
@@ -115,9 +113,6 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path, default=None)
     ap.add_argument("--baseline", default=None,
                     help="git revision whose octree conv (csrc) to time side by side with today's")
-    ap.add_argument("--baseline-so", default=None, metavar="PATH:LABEL",
-                    help="instead of --baseline: an extension .so built earlier (a copy of build/octree_ext/"
-                         "thesislib_octree_ext.so kept before rebuilding) and the revision it was built from")
     a = ap.parse_args(argv)
     torch.set_num_threads(a.threads)
     baseline = None
@@ -126,12 +121,6 @@ def main(argv=None) -> int:
         from octree_conv import baseline_extension
 
         baseline = baseline_extension(a.baseline)
-    elif a.baseline_so:
-        sys.path.insert(0, str(Path(__file__).resolve().parent))
-        from octree_conv import extension_file
-
-        path, _, label = a.baseline_so.rpartition(":")
-        baseline = extension_file(path or label, label if path else "baseline")
     res = a.res or ((16, 32) if a.quick else (64, 128))
     batch = 2 if a.quick else a.batch
     t0 = time.time()
