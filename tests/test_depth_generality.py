@@ -48,7 +48,7 @@ def _moebius_right_8bit(f):
 
 @pytest.fixture(scope="module", params=[n for n in ("net-x2", "net-x4", "net-x2-nf", "net-x4-nf", "net-x4-ft", "pdnet-x4-ft",
                                                   "pdnet-x4-ft-k30", "net-x4-ft2", "net-x4-ft3", "pdnet-x4-ft3",
-                                                  "net-x8")
+                                                  "net-x8", "net-x16", "pdnet-x8")
                                         if n in PRETRAINED])
 def shipped(request):
     name = request.param
@@ -104,10 +104,14 @@ def test_other_units_are_mapped_and_beat_bicubic(shipped):
     """Cones, right view, in quarter-size disparity pixels (18-52 px, outside the trained range)."""
     name, net, f, _, _, _ = shipped
     s = data.load_middlebury2003("cones", view="right")
+    disp = s.disparity
+    if min(disp.shape) // f < 28:  # x16: a Cones input would be smaller than the receptive field;
+        s = data.load_middlebury2005("moebius", size="half", view="right")  # Moebius right, in
+        disp = s.disparity / 2.0  # quarter-size disparity pixels as well (10-55 px)
     (h, w), (r, c) = _LR[f]
-    h, w = min(h, (s.disparity.shape[0] - r) // f), min(w, (s.disparity.shape[1] - c) // f)
+    h, w = min(h, (disp.shape[0] - r) // f), min(w, (disp.shape[1] - c) // f)
     h, w = h - (1 - h % 2), w - (1 - w % 2)  # odd
-    t = s.disparity[r:r + f * h, c:c + f * w].astype(np.float64)
+    t = disp[r:r + f * h, c:c + f * w].astype(np.float64)
     v = s.valid[r:r + f * h, c:c + f * w]
     kind = "nearest" if name.endswith("-nf") else "bicubic"
     lr = downsample(_fill(t, v), f, kind)

@@ -34,7 +34,7 @@ from thesislib.atomic import save_torch, write_json, write_text
 from thesislib.depth.thesis_tables import COLUMNS as _COLS  # RMSE, MAE, OL>1, OL>5, OL>10
 
 __all__ = ["TABLE_3_1", "TABLE_3_2", "TABLE_3_1_ROWS", "TABLE_3_2_ROWS", "export_weights", "evaluate_noisy",
-           "evaluate_noise_free", "evaluate_weights", "run_tables", "write_card", "main"]
+           "evaluate_noise_free", "NOISE_FREE_FACTORS", "evaluate_weights", "run_tables", "write_card", "main"]
 
 #: Table 3.1's rows: (label, network name, constructor arguments).
 TABLE_3_1_ROWS = [
@@ -197,6 +197,10 @@ def _baseline(lr, f, method):
     return upsample(lr, f, method)
 
 
+#: The factors of Table 3.6 (noise-free Middlebury): the noise-free rows exist only there.
+NOISE_FREE_FACTORS: tuple[int, ...] = (2, 4)
+
+
 def evaluate_noisy(estimate, factors=(4,)) -> dict:
     """Noisy Middlebury (Art, Books, Moebius; the Park/Ferstl inputs): per scene and mean.
 
@@ -280,7 +284,10 @@ def evaluate_weights(path) -> dict:
     Returns
     -------
     dict
-        ``{"noisy": {method: ...}, "noise_free": {method: ...}, "factor": f}``.
+        ``{"noisy": {method: ...}, "noise_free": {method: ...}, "factor": f}``;
+        ``noise_free`` only at the factors of Table 3.6 (:data:`NOISE_FREE_FACTORS`: ×2, ×4;
+        at ×16 the Tsukuba and Venus inputs, 18×24 pixels, are smaller than the network's
+        receptive field).
 
     Thesis: §3.4.5, Tables 3.6, 3.7
     """
@@ -293,9 +300,10 @@ def evaluate_weights(path) -> dict:
 
     methods = {"Net": net, "Bilinear": lambda lr, k: _baseline(lr, k, "bilinear"),
                "Bicubic": lambda lr, k: _baseline(lr, k, "bicubic")}
-    return {"factor": f,
-            "noisy": {m: evaluate_noisy(fn, (f,)) for m, fn in methods.items()},
-            "noise_free": {m: evaluate_noise_free(fn, (f,)) for m, fn in methods.items()}}
+    res = {"factor": f, "noisy": {m: evaluate_noisy(fn, (f,)) for m, fn in methods.items()}}
+    if f in NOISE_FREE_FACTORS:
+        res["noise_free"] = {m: evaluate_noise_free(fn, (f,)) for m, fn in methods.items()}
+    return res
 
 
 def _row_cfg(base: dict, name: str, kwargs: dict, loss: dict, out: Path) -> dict:
@@ -482,12 +490,13 @@ def write_card(weights, eval_json, out_md, *, command: str, notes: str = "") -> 
              "| set | RMSE | MAE | OL>1 | OL>5 | OL>10 |", "|---|---|---|---|---|---|",
              f"| validation (renders, x{f}, {_degradation_label(cfg.get('val_degradation'))}) | "
              f"{fmt(w['val'])} |"]
+    tables = [t for t in ("noisy", "noise_free") if t in ev]  # noise-free: x2, x4 only
     for table, label in (("noisy", "noisy Middlebury (Table 3.7)"),
                          ("noise_free", "noise-free Middlebury (Table 3.6, nearest input)")):
-        for m, r in ev[table].items():
+        for m, r in ev.get(table, {}).items():
             lines.append(f"| {label}, {m} | {fmt(r[f]['mean'])} |")
     lines += ["", "Per scene (MAE):", ""]
-    for table in ("noisy", "noise_free"):
+    for table in tables:
         for m, r in ev[table].items():
             lines.append(f"- {table} {m}: " + ", ".join(
                 f"{sc} {v['MAE']:.3f}" for sc, v in r[f]["scenes"].items()))
@@ -531,7 +540,7 @@ def main(argv=None) -> int:
         res = evaluate_weights(args.weights)
         write_json(args.out, res)
         for table in ("noisy", "noise_free"):
-            for m, r in res[table].items():
+            for m, r in res.get(table, {}).items():
                 print(table, m, json.dumps({k: round(x, 3) for k, x in
                                             r[res["factor"]]["mean"].items()}))
     else:

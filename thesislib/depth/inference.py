@@ -31,6 +31,8 @@ PRETRAINED: dict[str, str] = {
     "net-x4-ft2": "weights/net-x4-ft2.pt",
     "net-x4-ft3": "weights/net-x4-ft3.pt",
     "net-x8": "weights/net-x8.pt",
+    "net-x16": "weights/net-x16.pt",
+    "pdnet-x8": "weights/pdnet-x8.pt",
     "net-x2": "weights/net-x2.pt",
     "net-x2-nf": "weights/net-x2-nf.pt",
     "net-x4-nf": "weights/net-x4-nf.pt",
@@ -296,7 +298,8 @@ def pretrained(name: str = "net-x4", *, root: str | os.PathLike | None = None):
         ``"pdnet-x4-ft-k30"`` with the thesis's K = 30 iterations; ``"net-x4-ft2"``: ``"net-x4-ft"``
         trained 20 more epochs with a cosine-decayed rate; ``"net-x4-ft3"``: ``"net-x4-ft2"`` trained on
         the thesis's 750 renders, ``"pdnet-x4-ft3"`` the PD-Net (K = 10) from it; ``"net-x8"``:
-        ``"net-x4-ft3"`` grown to ×8 and fine-tuned (Table 3.7's ×8 column); ``"guided-x4"``: Guided Inverse Net(3), the ×4 Net with a
+        ``"net-x4-ft3"`` grown to ×8 and fine-tuned, ``"net-x16"`` that grown to ×16
+        (Table 3.7's ×8, ×16 columns), ``"pdnet-x8"``, ``"pdnet-x16"`` the PD-Nets (K = 10) from them; ``"guided-x4"``: Guided Inverse Net(3), the ×4 Net with a
         guidance network (:mod:`thesislib.depth.guided`, needs ``guide=`` in
         :func:`super_resolve`); ``"pdnet-guided-x4"``: PD-Net*, guided-x4 +
         NLHuber_7-L2 with weights from the network and the guide, needs ``guide=``; cards in

@@ -862,14 +862,17 @@ def load_pdnet(path):
 
 def _evaluate_model(model) -> dict:
     """Noisy (Table 3.7) and noise-free (Table 3.6) Middlebury at the model's factor."""
-    from .experiments import evaluate_noise_free, evaluate_noisy
+    from .experiments import NOISE_FREE_FACTORS, evaluate_noise_free, evaluate_noisy
     from .inference import super_resolve
     f = model.factor
 
     def est(lr, k):
         return super_resolve(model, lr, k)
 
-    return {"noisy": evaluate_noisy(est, (f,))[f], "noise_free": evaluate_noise_free(est, (f,))[f]}
+    out = {"noisy": evaluate_noisy(est, (f,))[f]}
+    if f in NOISE_FREE_FACTORS:  # Table 3.6 has x2 and x4 only
+        out["noise_free"] = evaluate_noise_free(est, (f,))[f]
+    return out
 
 
 def run_table_3_5(configs, out_json, *, progress: bool = True) -> dict:
@@ -936,9 +939,10 @@ def run_table_3_5(configs, out_json, *, progress: bool = True) -> dict:
                                           "step_condition": model.variational.step_condition()}}
             write_json(out_json, res)
             if progress:
+                nf = ev.get("noise_free")  # x2, x4 only (Table 3.6)
                 print(lab, "val MAE", round(res["rows"][lab]["val"]["MAE"], 4), "noisy MAE",
                       round(ev["noisy"]["mean"]["MAE"], 4), "noise-free MAE",
-                      round(ev["noise_free"]["mean"]["MAE"], 4), flush=True)
+                      round(nf["mean"]["MAE"], 4) if nf else "-", flush=True)
     return res
 
 
@@ -1025,8 +1029,9 @@ def write_pdnet_card(weights, table_json, out_md, *, command: str, notes: str = 
     for lab, row in tab["rows"].items():
         lines.append(f"| {lab} | validation (renders, x{f}, benchmark noise) | {fmt(row['val'])} |")
         lines.append(f"| {lab} | noisy Middlebury x{f} (Table 3.7) | {fmt(row['noisy']['mean'])} |")
-        lines.append(f"| {lab} | noise-free Middlebury x{f} (Table 3.6) | "
-                     f"{fmt(row['noise_free']['mean'])} |")
+        if "noise_free" in row:  # x2, x4 only (Table 3.6)
+            lines.append(f"| {lab} | noise-free Middlebury x{f} (Table 3.6) | "
+                         f"{fmt(row['noise_free']['mean'])} |")
     lines += ["", f"Shipped: {labels[cfg['strategy']]}. Final variational parameters: "
               + ", ".join(f"{k} {v:.4g}" for k, v in tab["rows"][labels[cfg["strategy"]]]
                           ["params"].items())]
