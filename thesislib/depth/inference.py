@@ -40,6 +40,7 @@ PRETRAINED: dict[str, str] = {
     "pdnet-x4-ft": "weights/pdnet-x4-ft.pt",
     "pdnet-x4-ft-k30": "weights/pdnet-x4-ft-k30.pt",
     "pdnet-x4-ft3": "weights/pdnet-x4-ft3.pt",
+    "pdnet-x4-ft4": "weights/pdnet-x4-ft4.pt",
     "guided-x4": "weights/guided-x4.pt",
     "pdnet-guided-x4": "weights/pdnet-guided-x4.pt",
 }
@@ -297,7 +298,8 @@ def pretrained(name: str = "net-x4", *, root: str | os.PathLike | None = None):
         :mod:`thesislib.depth.pdnet`; ``"pdnet-x4-ft"``: the same from the stronger ``"net-x4-ft"``,
         ``"pdnet-x4-ft-k30"`` with the thesis's K = 30 iterations; ``"net-x4-ft2"``: ``"net-x4-ft"``
         trained 20 more epochs with a cosine-decayed rate; ``"net-x4-ft3"``: ``"net-x4-ft2"`` trained on
-        the thesis's 750 renders, ``"pdnet-x4-ft3"`` the PD-Net (K = 10) from it; ``"net-x8"``:
+        the thesis's 750 renders, ``"pdnet-x4-ft3"`` the PD-Net (K = 10) from it, ``"pdnet-x4-ft4"`` that trained
+        24 epochs longer (the best unguided PD-Net); ``"net-x8"``:
         ``"net-x4-ft3"`` grown to ×8 and fine-tuned, ``"net-x16"`` that grown to ×16
         (Table 3.7's ×8, ×16 columns), ``"pdnet-x8"``, ``"pdnet-x16"`` the PD-Nets (K = 10) from them; ``"guided-x4"``: Guided Inverse Net(3), the ×4 Net with a
         guidance network (:mod:`thesislib.depth.guided`, needs ``guide=`` in
