@@ -48,7 +48,8 @@ def _moebius_right_8bit(f):
 
 @pytest.fixture(scope="module", params=[n for n in ("net-x2", "net-x4", "net-x2-nf", "net-x4-nf", "net-x4-ft", "pdnet-x4-ft",
                                                   "pdnet-x4-ft-k30", "net-x4-ft2", "net-x4-ft3", "pdnet-x4-ft3",
-                                                  "net-x8", "net-x16", "pdnet-x8", "pdnet-x4-ft4")
+                                                  "net-x8", "net-x16", "pdnet-x8", "pdnet-x16",
+                                                  "pdnet-x4-ft4")
                                         if n in PRETRAINED])
 def shipped(request):
     name = request.param

@@ -33,6 +33,7 @@ PRETRAINED: dict[str, str] = {
     "net-x8": "weights/net-x8.pt",
     "net-x16": "weights/net-x16.pt",
     "pdnet-x8": "weights/pdnet-x8.pt",
+    "pdnet-x16": "weights/pdnet-x16.pt",
     "net-x2": "weights/net-x2.pt",
     "net-x2-nf": "weights/net-x2-nf.pt",
     "net-x4-nf": "weights/net-x4-nf.pt",
