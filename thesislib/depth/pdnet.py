@@ -611,7 +611,19 @@ def build_pdnet(cfg: dict) -> "PDNet":
 
 
 def starts_from_pdnet(init: str) -> bool:
-    """Whether a training config's ``init`` (a shipped name or a checkpoint) is a trained PD-Net.
+    r"""Whether a training config's ``init`` (a shipped name or a checkpoint) is a trained PD-Net.
+
+    .. math:: \text{init} \mapsto [\text{spec}(\text{init}) = \text{PDNet}]
+
+    Parameters
+    ----------
+    init : str
+        A :data:`~thesislib.depth.inference.PRETRAINED` name or a checkpoint path.
+
+    Returns
+    -------
+    bool
+        True when training continues from that PD-Net (:func:`build_pdnet`).
 
     Thesis: §3.4.4
     """
