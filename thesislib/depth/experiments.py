@@ -490,11 +490,12 @@ def write_card(weights, eval_json, out_md, *, command: str, notes: str = "") -> 
              "| set | RMSE | MAE | OL>1 | OL>5 | OL>10 |", "|---|---|---|---|---|---|",
              f"| validation (renders, x{f}, {_degradation_label(cfg.get('val_degradation'))}) | "
              f"{fmt(w['val'])} |"]
-    tables = [t for t in ("noisy", "noise_free") if t in ev]  # noise-free: x2, x4 only
-    for table, label in (("noisy", "noisy Middlebury (Table 3.7)"),
-                         ("noise_free", "noise-free Middlebury (Table 3.6, nearest input)")):
-        for m, r in ev.get(table, {}).items():
-            lines.append(f"| {label}, {m} | {fmt(r[f]['mean'])} |")
+    labels = {"noisy": "noisy Middlebury (Table 3.7)",
+              "noise_free": "noise-free Middlebury (Table 3.6, nearest input)"}
+    tables = [t for t in labels if t in ev]  # noise-free: x2, x4 only
+    for table in tables:
+        for m, r in ev[table].items():
+            lines.append(f"| {labels[table]}, {m} | {fmt(r[f]['mean'])} |")
     lines += ["", "Per scene (MAE):", ""]
     for table in tables:
         for m, r in ev[table].items():

@@ -592,11 +592,7 @@ def build_pdnet(cfg: dict) -> "PDNet":
 
     Thesis: §3.4.4 (the pre-trained MSRCNN(5,d,r) combined with NLHuber_7-L2)
     """
-    from pathlib import Path
-
-    from .inference import PRETRAINED, load_model, pretrained
-    init = cfg["init"]
-    net = pretrained(init) if init in PRETRAINED else load_model(Path(init))
+    net = _init_model(cfg["init"])
     if isinstance(net, PDNet):
         return _continue_pdnet(net, cfg)
     v = dict(cfg["variational"])
@@ -627,14 +623,15 @@ def starts_from_pdnet(init: str) -> bool:
 
     Thesis: §3.4.4
     """
+    return isinstance(_init_model(init), PDNet)
+
+
+def _init_model(init: str):
+    """The model an ``init`` names: a shipped name or a checkpoint path (eval mode)."""
     from pathlib import Path
 
-    from thesislib import data
-
-    from .inference import PRETRAINED
-    path = data.verify(PRETRAINED[init]) if init in PRETRAINED else Path(init)
-    state = torch.load(path, map_location="cpu", weights_only=False)
-    return isinstance(state, dict) and state.get("spec", {}).get("name") == "PDNet"
+    from .inference import PRETRAINED, load_model, pretrained
+    return pretrained(init) if init in PRETRAINED else load_model(Path(init))
 
 
 def _continue_pdnet(model: "PDNet", cfg: dict) -> "PDNet":

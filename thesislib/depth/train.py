@@ -390,11 +390,10 @@ def _load_init(model: torch.nn.Module, cfg: dict) -> None:
         return
     same_but_factor = ({k: v for k, v in have.items() if k != "factor"}
                        == {k: v for k, v in want.items() if k != "factor"})
-    if not (same_but_factor and have.get("name") in ("MSNET", "MSRCNN")
-            and int(have["factor"]) < int(want["factor"])):
+    if not (same_but_factor and int(have["factor"]) < int(want["factor"])):
         raise ValueError(f"train: init file {path} holds network {state['spec']}, the config "
                          f"builds {want} (a different factor is allowed only for a smaller one "
-                         f"of MSNET/MSRCNN)")
+                         f"of MSNET/MSRCNN, see grow_factor)")
     kw = {k: v for k, v in have.items() if k not in ("name", "factor")}
     small = build_network(have["name"], int(have["factor"]), **kw)
     small.load_state_dict(state["model"])
