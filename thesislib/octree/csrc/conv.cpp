@@ -10,9 +10,9 @@
 // Every cell lies inside its shallow octree, so every shifted cell lies inside the tree's 8^3
 // voxels plus a one-voxel halo: the face / edge / corner slabs of the 26 neighbouring trees
 // (Fig. 4.8).  Both kernels therefore work tree by tree on a thread-local 10^3 patch of dense
-// values, gathered once per tree (fill_patch): the tree's own leaves fill its interior and each
-// neighbour contributes its slab, every patch voxel one row copy through a base pointer and a
-// voxel -> leaf table per tree (a split tree's rows, or a single leaf's row for all its voxels).
+// values, gathered once per tree (fill_patch): each of the tree's own leaves broadcasts its row
+// over its cell, a single-leaf neighbour broadcasts its row over its slab, and a split neighbour's
+// slab is gathered voxel by voxel through its voxel -> leaf-row table.
 // From the patch
 //   * a size-1 leaf's column is just the 27 patch values around it, and the 8 siblings of a
 //     depth-2 cell are contracted with W together (contract8: 8 x C_out accumulators kept in
@@ -188,25 +188,26 @@ constexpr int kP = 10;  // patch side: 8 voxels + 2 halo; local voxel (d, h, w) 
 
 constexpr int pidx(int a, int b, int c) { return (a * kP + b) * kP + c; }
 
-// Where every patch voxel comes from: patch voxel pos[i] is voxel local[i] (d*64 + h*8 + w) of the
-// tree at neighbour offset nb[i] (e = (ed+1)*9 + (eh+1)*3 + (ew+1), 13 = the tree itself); the
-// kHalo entries of the one-voxel shell come first, then the 512 of the interior, both in patch order.
+// Where every halo voxel comes from, grouped by neighbour: the entries [start[e], start[e + 1]) are
+// the patch voxels pos[i] of the one-voxel shell that lie in the tree at neighbour offset e
+// (e = (ed+1)*9 + (eh+1)*3 + (ew+1); 13, the tree itself, owns none), each with its voxel local[i]
+// (d*64 + h*8 + w) in that tree, in patch order.
 constexpr int kHalo = kP * kP * kP - 512;
-struct PatchMap {
-  int16_t pos[kP * kP * kP], local[kP * kP * kP];
-  uint8_t nb[kP * kP * kP];
+struct HaloMap {
+  int16_t start[28], pos[kHalo], local[kHalo];
 };
 
-inline const PatchMap& patch_map() {
-  static const PatchMap M = [] {
-    PatchMap m{};
+inline const HaloMap& halo_map() {
+  static const HaloMap M = [] {
+    HaloMap m{};
     // along one axis: padded index a -> neighbour offset (0, 1, 2 for -1, 0, +1) and local index
     auto axis = [](int a, int& e, int& l) {
       e = a == 0 ? 0 : (a == kP - 1 ? 2 : 1);
       l = a == 0 ? 7 : (a == kP - 1 ? 0 : a - 1);
     };
     int n = 0;
-    for (int pass = 0; pass < 2; ++pass)
+    for (int e = 0; e < 27; ++e) {
+      m.start[e] = static_cast<int16_t>(n);
       for (int a = 0; a < kP; ++a)
         for (int b = 0; b < kP; ++b)
           for (int c = 0; c < kP; ++c) {
@@ -214,13 +215,13 @@ inline const PatchMap& patch_map() {
             axis(a, ea, la);
             axis(b, eb, lb);
             axis(c, ec, lc);
-            const int e = (ea * 3 + eb) * 3 + ec;
-            if ((e == 13) != (pass == 1)) continue;
+            if ((ea * 3 + eb) * 3 + ec != e || e == 13) continue;
             m.pos[n] = static_cast<int16_t>(pidx(a, b, c));
             m.local[n] = static_cast<int16_t>((la * 8 + lb) * 8 + lc);
-            m.nb[n] = static_cast<uint8_t>(e);
             ++n;
           }
+    }
+    m.start[27] = static_cast<int16_t>(n);
     return m;
   }();
   return M;
@@ -240,6 +241,27 @@ __attribute__((always_inline)) inline void copy_row(const T* __restrict__ x, T* 
   }
 }
 
+// The same data row x of C channels into the n patch voxels P + off(i) * C, i < n (a single-leaf
+// neighbour's slab, a cell of the tree itself): the row is read once, into registers when C is fixed.
+template <typename T, int CC, typename Off>
+__attribute__((always_inline)) inline void broadcast_row(const T* x, T* P, int n, int64_t C, Off&& off) {
+  if constexpr (CC != 0 && CC % kLanes<T> == 0 && CC <= 8 * kLanes<T>) {
+    vec_t<T> r[CC / kLanes<T>];
+#pragma GCC unroll 8
+    for (int c = 0; c < CC / kLanes<T>; ++c) r[c] = vload(x + c * kLanes<T>);
+    for (int i = 0; i < n; ++i) {
+      T* v = P + static_cast<int64_t>(off(i)) * CC;
+#pragma GCC unroll 8
+      for (int c = 0; c < CC / kLanes<T>; ++c) vstore(v + c * kLanes<T>, r[c]);
+    }
+  } else if constexpr (CC == 1) {
+    const T r = x[0];
+    for (int i = 0; i < n; ++i) P[off(i)] = r;
+  } else {
+    for (int i = 0; i < n; ++i) copy_c(x, P + static_cast<int64_t>(off(i)) * C, C);
+  }
+}
+
 // The 27 trees around tree t (e = (ed+1)*9 + (eh+1)*3 + (ew+1), 13 = t itself), each as a base row
 // pointer and a voxel -> row table: its rows in the voxel table if it is split, else the all-zero
 // table with the base at its single leaf (or at a zero row outside the grid).
@@ -247,6 +269,7 @@ template <typename T>
 struct Neighbours {
   const T* base[27];
   const int32_t* rows[27];
+  uint32_t split;  // bit e: neighbour e is split (its voxels have their own rows)
   bool any_split;  // some neighbour other than t itself is split
 };
 
@@ -255,7 +278,7 @@ void find_neighbours(const View<T>& V, int64_t t, Neighbours<T>& N) {
   static const int32_t kNone[512] = {};
   int64_t gn, gd, gh, gw;
   V.G.split(t, gn, gd, gh, gw);
-  N.any_split = false;
+  N.split = 0;
   for (int e = 0; e < 27; ++e) {
     const int64_t nd = gd + e / 9 - 1, nh = gh + (e / 3) % 3 - 1, nw = gw + e % 3 - 1;
     const bool inside = nd >= 0 && nh >= 0 && nw >= 0 && nd < V.G.d && nh < V.G.h && nw < V.G.w;
@@ -263,33 +286,56 @@ void find_neighbours(const View<T>& V, int64_t t, Neighbours<T>& N) {
     const int32_t slot = inside ? V.table.slot[tn] : -1;
     N.rows[e] = slot >= 0 ? V.table.rows + static_cast<int64_t>(slot) * 512 : kNone;
     N.base[e] = slot >= 0 ? V.data : (inside ? V.data + static_cast<int64_t>(V.prefix[tn]) * V.C : V.zero.data());
-    N.any_split |= slot >= 0 && e != 13;
+    N.split |= static_cast<uint32_t>(slot >= 0) << e;
   }
+  N.any_split = (N.split & ~(1u << 13)) != 0;
 }
 
 // P[pidx(a, b, c) * C + ci]: the zero-padded dense input on tree t's 10^3 patch, i.e. its one-voxel
 // shell of face / edge / corner slabs of the 26 neighbours and, if interior, its own 8^3 voxels
-// (an unsplit tree's columns need only the shell: unsplit_column); one row copy per voxel.
+// (an unsplit tree's columns need only the shell: unsplit_column).  A single-leaf neighbour's slab
+// is its one row broadcast, a split one's is gathered row by row through its voxel table; the
+// interior is filled leaf by leaf, each leaf's row broadcast over its cell (no table lookups).
 template <typename T, int CC>
-void fill_patch_c(const View<T>& V, const Neighbours<T>& N, T* P, bool interior) {
+void fill_patch_c(const View<T>& V, const Neighbours<T>& N, int64_t t, T* P, bool interior) {
   const int64_t C = CC ? CC : V.C;
-  const PatchMap& M = patch_map();
-  const int n = interior ? kP * kP * kP : kHalo;
-  for (int i = 0; i < n; ++i) {
-    const int e = M.nb[i];
-    copy_row<T, CC>(N.base[e] + static_cast<int64_t>(N.rows[e][M.local[i]]) * C, P + M.pos[i] * C, C);
+  const HaloMap& M = halo_map();
+  for (int e = 0; e < 27; ++e) {
+    if (e == 13) continue;
+    const int16_t* pos = M.pos + M.start[e];
+    const int n = M.start[e + 1] - M.start[e];
+    if (!((N.split >> e) & 1u)) {
+      broadcast_row<T, CC>(N.base[e], P, n, C, [&](int i) { return pos[i]; });
+    } else {
+      const T* base = N.base[e];
+      const int32_t* rows = N.rows[e];
+      const int16_t* local = M.local + M.start[e];
+      for (int i = 0; i < n; ++i)
+        copy_row<T, CC>(base + static_cast<int64_t>(rows[local[i]]) * C, P + static_cast<int64_t>(pos[i]) * C, C);
+    }
   }
+  if (!interior) return;
+  const T* x = V.data + static_cast<int64_t>(V.prefix[t]) * C;
+  for_each_leaf(V.trees + 4 * t, [&](int, int di, int d, int h, int w, int s) {
+    const T* row = x + static_cast<int64_t>(di) * C;
+    if (s == 1) return copy_row<T, CC>(row, P + static_cast<int64_t>(pidx(d + 1, h + 1, w + 1)) * C, C);
+    for (int a = 0; a < s; ++a)
+      for (int b = 0; b < s; ++b) {
+        const int q = pidx(d + 1 + a, h + 1 + b, w + 1);
+        broadcast_row<T, CC>(row, P, s, C, [&](int i) { return q + i; });
+      }
+  });
 }
 
 template <typename T>
-void fill_patch(const View<T>& V, const Neighbours<T>& N, T* P, bool interior) {
+void fill_patch(const View<T>& V, const Neighbours<T>& N, int64_t t, T* P, bool interior) {
   switch (V.C) {
-    case 1: return fill_patch_c<T, 1>(V, N, P, interior);
-    case 8: return fill_patch_c<T, 8>(V, N, P, interior);
-    case 16: return fill_patch_c<T, 16>(V, N, P, interior);
-    case 32: return fill_patch_c<T, 32>(V, N, P, interior);
-    case 64: return fill_patch_c<T, 64>(V, N, P, interior);
-    default: return fill_patch_c<T, 0>(V, N, P, interior);
+    case 1: return fill_patch_c<T, 1>(V, N, t, P, interior);
+    case 8: return fill_patch_c<T, 8>(V, N, t, P, interior);
+    case 16: return fill_patch_c<T, 16>(V, N, t, P, interior);
+    case 32: return fill_patch_c<T, 32>(V, N, t, P, interior);
+    case 64: return fill_patch_c<T, 64>(V, N, t, P, interior);
+    default: return fill_patch_c<T, 0>(V, N, t, P, interior);
   }
 }
 
@@ -811,7 +857,7 @@ inline void walk_tree(const View<T>& V, int64_t t, T* P, Cell&& cell, Group&& gr
     cell(0, [&](T* row) { isolated_column(N, C, V.sums, row); });
     return;
   }
-  fill_patch(V, N, P, split);
+  fill_patch(V, N, t, P, split);
   if (!split) {
     const T* x = V.data + static_cast<int64_t>(V.prefix[t]) * C;
     cell(0, [&](T* row) { unsplit_column(P, x, C, V.sums, row); });
