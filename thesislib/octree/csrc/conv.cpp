@@ -32,6 +32,7 @@
 #include "octree.h"
 
 #include <type_traits>
+#include <utility>
 #include <vector>
 
 #if defined(__x86_64__)
@@ -364,9 +365,9 @@ inline void windows_hd(const L* sw, int m, int s, L* r) {
 // Column row[k * C + ci] (k = kd*9 + kh*3 + kw) of the cell of size s >= 2 at local (d, h, w): the
 // 27 averages over the cell shifted by (kd-1, kh-1, kw-1), from its (s+2)^3 patch window at padded
 // (d, h, w), separably (w, then h, then d), one channel block at a time.
-template <typename T>
-void cell_column(const T* P, int d, int h, int w, int s, int64_t C, bool sums, T* row) {
-  const int m = s + 2;
+template <typename T, int s>
+void cell_column_s(const T* P, int d, int h, int w, int64_t C, bool sums, T* row) {
+  constexpr int m = s + 2;
   const T inv = sums ? T(1) : T(1) / static_cast<T>(s * s * s);
   for_lanes<T>(C, [&]<typename Ln>(int64_t c0) {
     using L = typename Ln::type;
@@ -379,6 +380,13 @@ void cell_column(const T* P, int d, int h, int w, int s, int64_t C, bool sums, T
     windows_hd(sw, m, s, r);
     for (int k = 0; k < 27; ++k) Ln::store(row + k * C + c0, r[k] * inv);
   });
+}
+
+// cell_column with the cell size known at compile time (s = 2 or 4: the window loops unrolled).
+template <typename T>
+void cell_column(const T* P, int d, int h, int w, int s, int64_t C, bool sums, T* row) {
+  if (s == 2) return cell_column_s<T, 2>(P, d, h, w, C, sums, row);
+  cell_column_s<T, 4>(P, d, h, w, C, sums, row);
 }
 
 // Column of an unsplit tree (one leaf of size 8, value v) from its halo alone: the interior is
@@ -413,30 +421,40 @@ void unsplit_column(const T* P, const T* v, int64_t C, bool sums, T* row) {
   });
 }
 
+// Per axis and shift k in {0, 1, 2}: the blocks e with a non-zero overlap and its length.
+inline constexpr int kIsoNb[3][2] = {{0, 1}, {1, 1}, {1, 2}}, kIsoLen[3][2] = {{1, 7}, {8, 0}, {7, 1}};
+
+// acc += n v[e] for term I = (i, j, l) of the shifted cell K, when its overlap n is non-zero.
+template <int K, int I, typename T, typename L>
+__attribute__((always_inline)) inline void isolated_term(const L* v, L& acc) {
+  constexpr int kd = K / 9, kh = (K / 3) % 3, kw = K % 3, i = I >> 2, j = (I >> 1) & 1, l = I & 1;
+  constexpr int n = kIsoLen[kd][i] * kIsoLen[kh][j] * kIsoLen[kw][l];
+  if constexpr (n != 0) acc += v[(kIsoNb[kd][i] * 3 + kIsoNb[kh][j]) * 3 + kIsoNb[kw][l]] * static_cast<T>(n);
+}
+
+template <int K, typename T, typename L>
+__attribute__((always_inline)) inline L isolated_sum(const L* v) {
+  L acc = L{} * T(0);
+  [&]<int... I>(std::integer_sequence<int, I...>) { (isolated_term<K, I, T>(v, acc), ...); }(
+      std::make_integer_sequence<int, 8>{});
+  return acc;
+}
+
 // Column of an unsplit tree whose 26 neighbours are single leaves too (or outside the grid): every
 // shifted cell covers constant blocks only, so its sum is sum_e n(e, k) v_e with v_e the value of
 // neighbour e and n(e, k) = prod over the axes of the overlap of the cell shifted by k - 1 with
 // block e - 1 (8 for the tree itself unshifted, 7 and 1 when shifted by one); no patch needed.
+// The 27 x 8 terms are unrolled at compile time (only the 125 non-zero ones are computed).
 template <typename T>
 void isolated_column(const Neighbours<T>& N, int64_t C, bool sums, T* row) {
-  // per axis and shift k in {0, 1, 2}: the blocks e with a non-zero overlap and its length
-  static constexpr int kNb[3][2] = {{0, 1}, {1, 1}, {1, 2}}, kLen[3][2] = {{1, 7}, {8, 0}, {7, 1}};
   const T inv = sums ? T(1) : T(1) / T(512);
   for_lanes<T>(C, [&]<typename Ln>(int64_t c0) {
     using L = typename Ln::type;
     L v[27];
     for (int e = 0; e < 27; ++e) v[e] = Ln::load(N.base[e] + c0);
-    for (int k = 0; k < 27; ++k) {
-      const int kd = k / 9, kh = (k / 3) % 3, kw = k % 3;
-      L acc = L{} * T(0);
-      for (int i = 0; i < 2; ++i)
-        for (int j = 0; j < 2; ++j)
-          for (int l = 0; l < 2; ++l) {
-            const int n = kLen[kd][i] * kLen[kh][j] * kLen[kw][l];
-            if (n) acc += v[(kNb[kd][i] * 3 + kNb[kh][j]) * 3 + kNb[kw][l]] * static_cast<T>(n);
-          }
-      Ln::store(row + k * C + c0, acc * inv);
-    }
+    [&]<int... K>(std::integer_sequence<int, K...>) {
+      ((Ln::store(row + K * C + c0, isolated_sum<K, T>(v) * inv)), ...);
+    }(std::make_integer_sequence<int, 27>{});
   });
 }
 
