@@ -95,8 +95,8 @@ def test_postprocess_layer_steps(model, n):
         layer = pdnet.postprocess_layer(model, n, g, n_iter=4)
         p = layer.params()
         assert layer.step_condition() == pytest.approx(0.99, rel=1e-9)
-        assert float(p.sigma / p.tau) == pytest.approx(g["ratio"], rel=1e-9)
-        assert float(p.lam) == pytest.approx(g["lam"], rel=1e-12)
+        assert float((p.sigma / p.tau).detach()) == pytest.approx(g["ratio"], rel=1e-9)
+        assert float(p.lam.detach()) == pytest.approx(g["lam"], rel=1e-12)
     with pytest.raises(ValueError, match="model"):
         pdnet.postprocess_grid("tvl1")
 
