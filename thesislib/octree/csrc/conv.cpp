@@ -264,19 +264,18 @@ __attribute__((always_inline)) inline void broadcast_row(const T* x, T* P, int n
 }
 
 // The 27 trees around tree t (e = (ed+1)*9 + (eh+1)*3 + (ew+1), 13 = t itself), each as a base row
-// pointer and a voxel -> row table: its rows in the voxel table if it is split, else the all-zero
-// table with the base at its single leaf (or at a zero row outside the grid).
+// pointer and, if it is split, its voxel -> row table (its rows in the voxel table); a single
+// leaf has no table and its base is that leaf's row (or a zero row outside the grid).
 template <typename T>
 struct Neighbours {
   const T* base[27];
-  const int32_t* rows[27];
-  uint32_t split;  // bit e: neighbour e is split (its voxels have their own rows)
-  bool any_split;  // some neighbour other than t itself is split
+  const int32_t* rows[27];  // null unless split
+  uint32_t split;           // bit e: neighbour e is split (its voxels have their own rows)
+  bool any_split() const { return (split & ~(1u << 13)) != 0; }  // some neighbour other than t itself
 };
 
 template <typename T>
 void find_neighbours(const View<T>& V, int64_t t, Neighbours<T>& N) {
-  static const int32_t kNone[512] = {};
   int64_t gn, gd, gh, gw;
   V.G.split(t, gn, gd, gh, gw);
   N.split = 0;
@@ -285,11 +284,10 @@ void find_neighbours(const View<T>& V, int64_t t, Neighbours<T>& N) {
     const bool inside = nd >= 0 && nh >= 0 && nw >= 0 && nd < V.G.d && nh < V.G.h && nw < V.G.w;
     const int64_t tn = inside ? V.G.idx(gn, nd, nh, nw) : -1;
     const int32_t slot = inside ? V.table.slot[tn] : -1;
-    N.rows[e] = slot >= 0 ? V.table.rows + static_cast<int64_t>(slot) * 512 : kNone;
+    N.rows[e] = slot >= 0 ? V.table.rows + static_cast<int64_t>(slot) * 512 : nullptr;
     N.base[e] = slot >= 0 ? V.data : (inside ? V.data + static_cast<int64_t>(V.prefix[tn]) * V.C : V.zero.data());
     N.split |= static_cast<uint32_t>(slot >= 0) << e;
   }
-  N.any_split = (N.split & ~(1u << 13)) != 0;
 }
 
 // P[pidx(a, b, c) * C + ci]: the zero-padded dense input on tree t's 10^3 patch, i.e. its one-voxel
@@ -871,7 +869,7 @@ inline void walk_tree(const View<T>& V, int64_t t, T* P, Cell&& cell, Group&& gr
   const bool split = isset(tr, 0);
   Neighbours<T> N;
   find_neighbours(V, t, N);
-  if (!split && !N.any_split) {  // in empty space: 27 constants
+  if (!split && !N.any_split()) {  // in empty space: 27 constants
     cell(0, [&](T* row) { isolated_column(N, C, V.sums, row); });
     return;
   }
