@@ -5,7 +5,10 @@
 # the dense run alone) does not fit a session; both architectures get the same shorter budget.
 # Usage (repository root): sh tools/octnet_classification_runs_64.sh     (SEEDS="0" by default)
 # RES (default 64) and ARCHS (default "octnet dense") select other runs of the same protocol
-# (tools/octnet_classification_runs_128.sh: RES=128 ARCHS=octnet).
+# (tools/octnet_classification_runs_128.sh: RES=128 ARCHS=octnet); EPOCHS and LR_DROP another protocol, e.g.
+# the 6 epochs of 32^3 at 64^3:
+#   EPOCHS=6 LR_DROP=4 OUT=data/results/octnet/r64-6-epochs CKPT=$HOME/.cache/thesislib/octnet-runs/r64-6-epochs \
+#     sh tools/octnet_classification_runs_64.sh
 set -e
 PY=${PY:-.venv/bin/python}
 OUT=${OUT:-data/results/octnet/equal-budget}
@@ -13,10 +16,12 @@ CKPT=${CKPT:-$HOME/.cache/thesislib/octnet-runs/equal-budget}
 SEEDS=${SEEDS:-0}
 RES=${RES:-64}
 ARCHS=${ARCHS:-octnet dense}
+EPOCHS=${EPOCHS:-3}
+LR_DROP=${LR_DROP:-2}
 $PY -m thesislib.octree.modelnet build --res $RES --split train test
 for s in $SEEDS; do
   for a in $ARCHS; do
-    $PY -m thesislib.octree.train --task classification --res "$RES" --arch "$a" --epochs 3 --lr-drop 2 \
+    $PY -m thesislib.octree.train --task classification --res "$RES" --arch "$a" --epochs "$EPOCHS" --lr-drop $LR_DROP \
         --seed "$s" --batch 8 --threads 1 --out "$OUT" --ckpt-dir "$CKPT" --no-progress
   done
 done
