@@ -197,7 +197,7 @@ def test_shipped_classifier_is_right_on_80_percent_of_the_250_test_meshes_as_its
         truth.append(s.cls)
     pred = models.classify(model, meshes)
     acc = float(np.mean([p == t for p, t in zip(pred, truth)]))
-    recorded = json.loads(data.path("results/octnet/equal-budget/classification-octnet-r32-s0.json").read_text())
+    recorded = json.loads(data.path("results/octnet/epochs-20/classification-octnet-r32-s0.json").read_text())
     assert acc >= 0.80, acc
     assert abs(acc - recorded["accuracy"]) <= 1 / 250 + 1e-12, (acc, recorded["accuracy"])
 
