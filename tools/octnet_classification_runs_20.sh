@@ -5,6 +5,7 @@
 # (0-based 15). Does the 6-epoch gap between OctNet and dense twin close with the thesis's epoch count?
 # Usage (repository root): sh tools/octnet_classification_runs_20.sh     (32^3, seeds 0 1 2, both archs)
 #        SEEDS="0" ARCHS="dense" sh tools/octnet_classification_runs_20.sh   (one part, e.g. per core)
+#        SEEDS="0 1" RES="8 16" sh tools/octnet_classification_runs_20.sh    (the 8^3 and 16^3 pairs of 04-05)
 set -e
 export EPOCHS=20 LR_DROP=15
 export OUT=${OUT:-data/results/octnet/epochs-20}
