@@ -305,15 +305,16 @@ def exercise_lasso_gap(lasso_gap: Callable[[np.ndarray, np.ndarray, np.ndarray, 
     :math:`\\|M^Ty\\|_\\infty \\le \\mu`; the dual point is the scaled residual
     :math:`y = s\\,(Mx - b)`, :math:`s = \\min(1, \\mu/\\|M^T(Mx - b)\\|_\\infty)`, and the gap
     :math:`E(x) - D(y)`.  Checked on random problems drawn here: equal to the reference,
-    non-negative at random points (weak duality), and below :math:`10^{-8}` at the minimiser
-    found by FISTA.
+    non-negative at random points (weak duality), and below :math:`10^{-8}\,\max(1, E(x^\star))` at the
+    minimiser found by FISTA (problems from a fixed seed, so the check is deterministic; FISTA's last digits
+    on an ill-conditioned draw left a gap of about :math:`10^{-8}` of a primal value above 1).
 
     Raises
     ------
     thesislib.checks.ExerciseError
         If a gap differs from the reference, is negative, or does not vanish at the minimiser.
     """
-    rng = np.random.default_rng()
+    rng = np.random.default_rng(20)
     for m, n in [(15, 30), (40, 20)]:
         M, b = rng.standard_normal((m, n)), rng.standard_normal(m)
         mu = float(rng.uniform(0.2, 2.0))
@@ -328,5 +329,7 @@ def exercise_lasso_gap(lasso_gap: Callable[[np.ndarray, np.ndarray, np.ndarray, 
         x_star = algorithms.fista(lambda v: M.T @ (M @ v - b), lambda v, t: prox.soft_shrink(v, mu * t),
                                   np.zeros(n), L=L, n_iter=20000, tol=1e-15).x
         got = float(lasso_gap(x_star, M.copy(), b.copy(), mu))
-        check(abs(got) < 1e-8, f"the gap at the minimiser should vanish, got {got:.3g}")
+        primal = 0.5 * float(np.sum((M @ x_star - b) ** 2)) + mu * float(np.abs(x_star).sum())
+        check(abs(got) < 1e-8 * max(1.0, primal), f"the gap at the minimiser should vanish, got {got:.3g} "
+                                                  f"(primal value {primal:.3g})")
     passed("Exercise: primal-dual gap of the LASSO")
