@@ -164,7 +164,7 @@ def exercise_ridge_bias_variance(fn: Callable) -> None:
 
     Thesis: §2.3.1, Eq. (2.102)-(2.108), (2.110), (2.112)
     """
-    rng = np.random.default_rng()
+    rng = np.random.default_rng(167)
     for L, K, J, lam in [(3, 10, 7, 0.0), (6, 12, 9, 0.5), (9, 15, 20, 3.0), (5, 40, 11, 0.01)]:
         Phi, Phi_t = rng.standard_normal((L, K)), rng.standard_normal((L, J))
         f, f_t = rng.standard_normal(K), rng.standard_normal(J)
@@ -201,7 +201,7 @@ def exercise_batchnorm_backward(backward: Callable) -> None:
     """
     import torch
 
-    rng = np.random.default_rng()
+    rng = np.random.default_rng(204)
     for n, c in [(2, 3), (7, 1), (33, 5)]:
         x = rng.standard_normal((n, c)) * rng.uniform(0.1, 5.0, c) + rng.uniform(-3, 3, c)
         gamma, beta = rng.uniform(0.5, 2.0, c), rng.standard_normal(c)
