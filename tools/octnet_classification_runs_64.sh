@@ -10,18 +10,5 @@
 #   EPOCHS=6 LR_DROP=4 OUT=data/results/octnet/r64-6-epochs CKPT=$HOME/.cache/thesislib/octnet-runs/r64-6-epochs \
 #     sh tools/octnet_classification_runs_64.sh
 set -e
-PY=${PY:-.venv/bin/python}
-OUT=${OUT:-data/results/octnet/equal-budget}
-CKPT=${CKPT:-$HOME/.cache/thesislib/octnet-runs/equal-budget}
-SEEDS=${SEEDS:-0}
-RES=${RES:-64}
-ARCHS=${ARCHS:-octnet dense}
-EPOCHS=${EPOCHS:-3}
-LR_DROP=${LR_DROP:-2}
-$PY -m thesislib.octree.modelnet build --res $RES --split train test
-for s in $SEEDS; do
-  for a in $ARCHS; do
-    $PY -m thesislib.octree.train --task classification --res "$RES" --arch "$a" --epochs "$EPOCHS" --lr-drop $LR_DROP \
-        --seed "$s" --batch 8 --threads 1 --out "$OUT" --ckpt-dir "$CKPT" --no-progress
-  done
-done
+export EPOCHS=${EPOCHS:-3} LR_DROP=${LR_DROP:-2} SEEDS=${SEEDS:-0}
+exec sh "$(dirname "$0")/octnet_classification_runs.sh" ${RES:-64}

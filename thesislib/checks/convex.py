@@ -287,11 +287,16 @@ def exercise_prox_group_lasso(prox_group: Callable[[np.ndarray, float, np.ndarra
     passed("Exercise: prox of the group-lasso norm")
 
 
+def _lasso_primal(x, M, b, mu):
+    r = M @ x - b
+    return 0.5 * float(r @ r) + mu * float(np.abs(x).sum())
+
+
 def _lasso_gap_reference(x, M, b, mu):
     r = M @ x - b
     scale = min(1.0, mu / max(float(np.max(np.abs(M.T @ r))), 1e-300))
     y = scale * r
-    primal = 0.5 * float(r @ r) + mu * float(np.abs(x).sum())
+    primal = _lasso_primal(x, M, b, mu)
     dual = -0.5 * float(y @ y) - float(y @ b)
     return primal - dual
 
@@ -329,7 +334,7 @@ def exercise_lasso_gap(lasso_gap: Callable[[np.ndarray, np.ndarray, np.ndarray, 
         x_star = algorithms.fista(lambda v: M.T @ (M @ v - b), lambda v, t: prox.soft_shrink(v, mu * t),
                                   np.zeros(n), L=L, n_iter=20000, tol=1e-15).x
         got = float(lasso_gap(x_star, M.copy(), b.copy(), mu))
-        primal = 0.5 * float(np.sum((M @ x_star - b) ** 2)) + mu * float(np.abs(x_star).sum())
+        primal = _lasso_primal(x_star, M, b, mu)
         check(abs(got) < 1e-8 * max(1.0, primal), f"the gap at the minimiser should vanish, got {got:.3g} "
                                                   f"(primal value {primal:.3g})")
     passed("Exercise: primal-dual gap of the LASSO")
